@@ -1,0 +1,591 @@
+"""The 12-neuron quadruped CPG, optionally driven through the 6-neuron filter (MODEL 1-3).
+
+Forward Euler with dt = 0.16 CPG units, exactly the step of MODEL 1.2: every neuron is
+updated from the same pre-step state; the inter-limb term reaches only interneurons; the
+per-neuron inputs (tilt feedback into A and B, the filter output into IN) and the drive
+d * I_DC are added last.  With a filter (MODEL 3.2) the low-pass and the filter step come
+first, and the filter's *new* output enters the interneurons in the same step.
+
+Limb order 0=LH, 1=RH, 2=LF, 3=RF; neuron order 0=A (leg), 1=B (knee), 2=IN.
+
+Two layers:
+
+* :class:`CPG` -- one network with its genome: seeded initial states, ``advance`` and
+  ``record`` on immutable :class:`CPGState` values.
+* :func:`run_batch` -- a population of networks with different genomes stepped by one
+  compiled kernel, vectorised across the population (the evolution engine's path).
+
+Both run one compiled kernel (``_run``), which works in place on a network-innermost layout,
+u of shape (12, B), so that LLVM vectorises across networks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from corob import units
+from corob.filter import FILTER_PACK_SIZE, N_FILTER, as_filter_genome, initial_filter_state, pack_filter
+from corob.genome import IMPULSE_HEIGHT, CPGGenome, CPGParams, GenomeError
+from corob.neuron import du_dtau, dv_dtau, gate, relu
+
+__all__ = [
+    "N_LIMBS",
+    "N_NEURONS",
+    "CPG_PACK_SIZE",
+    "CPGState",
+    "CPG",
+    "pack_cpg",
+    "initial_cpg_state",
+    "run_batch",
+    "BatchResult",
+    "Stepper",
+]
+
+N_LIMBS = 4
+N_NEURONS = 3  # A, B, IN
+N_UNITS = N_LIMBS * N_NEURONS
+
+# Packed layout of one CPG for the kernels:
+#   0 b, 1 gamma, 2 u0, 3 kappa, 4 a, 5..7 bias, 8..10 drive, 11..19 W row-major, 20..35 adj row-major.
+CPG_PACK_SIZE = 36
+_B, _GAM, _U0, _KAP, _A, _BIAS, _DRIVE, _W, _ADJ = 0, 1, 2, 3, 4, 5, 8, 11, 20
+
+_IMPULSE = IMPULSE_HEIGHT
+_DT = units.DT_CU  # numba freezes module floats into the kernels as constants
+# Fused multiply-add only: 1.4x faster population steps, results change in the last bits,
+# and no flag that assumes away NaN or inf (a diverging network must show up).
+_FASTMATH = {"contract"}
+
+
+def pack_cpg(params: CPGParams) -> np.ndarray:
+    """Pack decoded CPG parameters into the kernel's flat vector, shape (36,)."""
+    out = np.empty(CPG_PACK_SIZE)
+    out[_B] = params.b
+    out[_GAM] = params.gamma
+    out[_U0] = params.u0
+    out[_KAP] = params.kappa
+    out[_A] = params.a
+    out[_BIAS:_DRIVE] = params.bias
+    out[_DRIVE:_W] = params.drive
+    out[_W:_ADJ] = params.intra.ravel()
+    out[_ADJ:] = params.inter.ravel()
+    return out
+
+
+def initial_cpg_state(seed) -> tuple[np.ndarray, np.ndarray]:
+    """The seeded CPG state of MODEL 1.4 / 11.3: for limbs 0..3 in turn u = -rng.random(3), v = 0.
+
+    Returns (u, v), each shape (4, 3).
+    """
+    rng = np.random.default_rng(seed)
+    u = np.stack([-rng.random(N_NEURONS) for _ in range(N_LIMBS)])
+    return u, np.zeros((N_LIMBS, N_NEURONS))
+
+
+# --------------------------------------------------------------------------------------
+# Compiled kernels.  Layout: u, v (12, B) with row 3*limb + neuron; cp (36, B); fp (69, B);
+# fu, fv (6, B); lp (B,); i_dc, stim (steps, B); fb (steps, 8, B) with row 4*neuron + limb
+# (neuron 0 = A, 1 = B); traces (steps, 12, B) and (steps, 4, B), or zero-length when off.
+
+
+@njit(inline="always", cache=True, error_model="numpy", fastmath=_FASTMATH)
+def _update(uu, vv, h0, h1, h2, a, kap, u0, bias, w0, w1, w2, bgain, gam, drive, coup, z, i_dc, dt):
+    """One neuron's Euler step (MODEL 1.2) from pre-step values; returns (u, v).
+
+    ``h0..h2``: pre-step h(u) of the limb's A, B, IN; ``coup``: inter-limb input (0 for A, B);
+    ``z``: the per-neuron input (feedback or filter output).  Scalars only, so that inlining
+    adds no array reference counting to the hot loop.
+    """
+    du = du_dtau(uu, vv, a, kap, u0, bias)
+    du += (w0 * h0 + w1 * h1) + w2 * h2
+    un = uu + dt * du
+    vn = vv + dt * dv_dtau(uu, vv, bgain, gam)
+    un += dt * coup
+    un += dt * (z + drive * i_dc)
+    return un, vn
+
+
+@njit(inline="always", cache=True, error_model="numpy", fastmath=_FASTMATH)
+def _dot6(m0, m1, m2, m3, m4, m5, x0, x1, x2, x3, x4, x5):
+    return ((((m0 * x0 + m1 * x1) + m2 * x2) + m3 * x3) + m4 * x4) + m5 * x5
+
+
+@njit(inline="always", cache=True, error_model="numpy", fastmath=_FASTMATH)
+def _dot4(m0, m1, m2, m3, x0, x1, x2, x3):
+    return ((m0 * x0 + m1 * x1) + m2 * x2) + m3 * x3
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
+def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, use_fb, tr_u, tr_out, record):
+    """``steps`` Euler steps of B networks in place (MODEL 1.2, and 3.2 with ``has_filter``).
+
+    One network runs network-major (a tight scalar loop, the body loop's case); several run
+    neuron-major with the network index innermost, which LLVM vectorises across networks.  ``coupled=False``
+    steps the filter without feeding the CPG (the reference's embodied burn-in, MODEL 11.5).
+    """
+    nb = u.shape[1]
+    dt = _DT
+    hu = np.empty((12, nb))
+    fh = np.empty((6, nb))
+    z_in = np.zeros((4, nb))
+    single = nb == 1
+    drive = np.empty(nb)  # this step's I_DC per network: i_dc and stim may be shared, shape (steps, 1)
+    pulse = np.empty(nb)
+    shared_dc = i_dc.shape[1] == 1
+    shared_stim = stim.shape[1] == 1
+    for n in range(steps):
+        if shared_dc:
+            x = i_dc[n, 0]
+            for b in range(nb):
+                drive[b] = x
+        else:
+            for b in range(nb):
+                drive[b] = i_dc[n, b]
+        if has_filter:
+            if shared_stim:
+                x = stim[n, 0]
+                for b in range(nb):
+                    pulse[b] = x
+            else:
+                for b in range(nb):
+                    pulse[b] = stim[n, b]
+            for b in range(nb):
+                lp[b] = lp[b] * fp[1, b] + (_IMPULSE * fp[0, b]) * pulse[b]
+            for j in range(6):
+                for b in range(nb):
+                    fh[j, b] = relu(fu[j, b])
+            for j in range(6):
+                w = 9 + 6 * j
+                for b in range(nb):
+                    coup = _dot6(fp[w, b], fp[w + 1, b], fp[w + 2, b], fp[w + 3, b], fp[w + 4, b], fp[w + 5, b],
+                                 fh[0, b], fh[1, b], fh[2, b], fh[3, b], fh[4, b], fh[5, b])
+                    fu[j, b], fv[j, b] = _update(fu[j, b], fv[j, b], 0.0, 0.0, 0.0, 2.0, 4.0, 1.0, fp[2, b],
+                                                 0.0, 0.0, 0.0, 0.3, 0.03, 0.0, coup, fp[3 + j, b] * lp[b],
+                                                 0.0, dt)
+            if coupled:
+                for i in range(4):
+                    m = 45 + 6 * i
+                    for b in range(nb):
+                        z_in[i, b] = _dot6(fp[m, b], fp[m + 1, b], fp[m + 2, b], fp[m + 3, b], fp[m + 4, b],
+                                           fp[m + 5, b], relu(fu[0, b] - 0.15), relu(fu[1, b] - 0.15),
+                                           relu(fu[2, b] - 0.15), relu(fu[3, b] - 0.15), relu(fu[4, b] - 0.15),
+                                           relu(fu[5, b] - 0.15))
+        if single:
+            b = 0
+            for r in range(12):
+                hu[r, b] = relu(u[r, b])
+            for i in range(4):
+                for k in range(3):
+                    r = 3 * i + k
+                    w = _W + 3 * k
+                    if k == 2:
+                        a = _ADJ + 4 * i
+                        coup = _dot4(cp[a, b], cp[a + 1, b], cp[a + 2, b], cp[a + 3, b],
+                                     hu[2, b], hu[5, b], hu[8, b], hu[11, b])
+                        z = z_in[i, b]
+                    else:
+                        coup = 0.0
+                        z = fb[n, 4 * k + i, b] if use_fb else 0.0
+                    u[r, b], v[r, b] = _update(u[r, b], v[r, b], hu[3 * i, b], hu[3 * i + 1, b],
+                                               hu[3 * i + 2, b], cp[_A, b], cp[_KAP, b], cp[_U0, b],
+                                               cp[_BIAS + k, b], cp[w, b], cp[w + 1, b], cp[w + 2, b],
+                                               cp[_B, b], cp[_GAM, b], cp[_DRIVE + k, b], coup, z,
+                                               drive[b], dt)
+        else:
+            for r in range(12):
+                for b in range(nb):
+                    hu[r, b] = relu(u[r, b])
+            for i in range(4):
+                for k in range(3):
+                    r = 3 * i + k
+                    w = _W + 3 * k
+                    a = _ADJ + 4 * i
+                    # Branches hoisted out of the network loop keep its body straight-line.
+                    if k == 2:
+                        for b in range(nb):
+                            coup = _dot4(cp[a, b], cp[a + 1, b], cp[a + 2, b], cp[a + 3, b],
+                                         hu[2, b], hu[5, b], hu[8, b], hu[11, b])
+                            un, vn = _update(u[r, b], v[r, b], hu[3 * i, b], hu[3 * i + 1, b], hu[3 * i + 2, b],
+                                             cp[_A, b], cp[_KAP, b], cp[_U0, b], cp[_BIAS + k, b], cp[w, b],
+                                             cp[w + 1, b], cp[w + 2, b], cp[_B, b], cp[_GAM, b],
+                                             cp[_DRIVE + k, b], coup, z_in[i, b], drive[b], dt)
+                            u[r, b] = un
+                            v[r, b] = vn
+                    elif use_fb:
+                        fr = 4 * k + i
+                        for b in range(nb):
+                            un, vn = _update(u[r, b], v[r, b], hu[3 * i, b], hu[3 * i + 1, b], hu[3 * i + 2, b],
+                                             cp[_A, b], cp[_KAP, b], cp[_U0, b], cp[_BIAS + k, b], cp[w, b],
+                                             cp[w + 1, b], cp[w + 2, b], cp[_B, b], cp[_GAM, b],
+                                             cp[_DRIVE + k, b], 0.0, fb[n, fr, b], drive[b], dt)
+                            u[r, b] = un
+                            v[r, b] = vn
+                    else:
+                        for b in range(nb):
+                            un, vn = _update(u[r, b], v[r, b], hu[3 * i, b], hu[3 * i + 1, b], hu[3 * i + 2, b],
+                                             cp[_A, b], cp[_KAP, b], cp[_U0, b], cp[_BIAS + k, b], cp[w, b],
+                                             cp[w + 1, b], cp[w + 2, b], cp[_B, b], cp[_GAM, b],
+                                             cp[_DRIVE + k, b], 0.0, 0.0, drive[b], dt)
+                            u[r, b] = un
+                            v[r, b] = vn
+        if record:
+            for r in range(12):
+                for b in range(nb):
+                    tr_u[n, r, b] = u[r, b]
+            for i in range(4):
+                for b in range(nb):
+                    tr_out[n, i, b] = z_in[i, b]
+
+
+# --------------------------------------------------------------------------------------
+# In-place stepping for loops that call the kernel many times (the body loop, the app).
+
+
+class Stepper:
+    """Mutable kernel buffers for B networks, stepped in place without per-call allocation.
+
+    The embodied evaluation and the real-time app advance a network 12 steps at a time,
+    thousands of times; this keeps their state in the kernel's layout between calls.
+    Use :meth:`CPG.stepper` or build from packed arrays.  ``u``/``v`` views have shape (12, B).
+    """
+
+    def __init__(self, cp, u, v, fp=None, fu=None, fv=None, lp=None):
+        self.cp = np.ascontiguousarray(cp, dtype=np.float64)
+        self.u = np.ascontiguousarray(u, dtype=np.float64).copy()
+        self.v = np.ascontiguousarray(v, dtype=np.float64).copy()
+        nb = self.u.shape[1]
+        self.has_filter = fp is not None
+        self.fp = np.ascontiguousarray(fp if fp is not None else np.zeros((FILTER_PACK_SIZE, nb)))
+        self.fu = np.ascontiguousarray(fu if fu is not None else np.zeros((N_FILTER, nb))).copy()
+        self.fv = np.ascontiguousarray(fv if fv is not None else np.zeros((N_FILTER, nb))).copy()
+        self.lp = np.ascontiguousarray(lp if lp is not None else np.zeros(nb), dtype=np.float64).copy()
+        self._empty_u = np.zeros((0, 12, nb))
+        self._empty_out = np.zeros((0, 4, nb))
+        self._empty_fb = np.zeros((0, 8, nb))
+        self._cache: dict = {}
+
+    @property
+    def size(self) -> int:
+        return self.u.shape[1]
+
+    def _buffers(self, steps):
+        buf = self._cache.get(steps)
+        if buf is None:
+            buf = (np.empty((steps, 1)), np.zeros((steps, 1)))
+            self._cache[steps] = buf
+        return buf
+
+    def step(self, steps, i_dc, stim=None, fb=None, *, coupled=True, tr_u=None, tr_out=None):
+        """Advance ``steps`` steps in place.
+
+        ``i_dc``: scalar, or array (steps, B) or (steps, 1) shared.  ``stim``: None, or
+        (steps, B) or (steps, 1) impulse trains.
+        ``fb``: None or (steps, 8, B) with row 4*neuron + limb.  ``tr_u`` (steps, 12, B) and
+        ``tr_out`` (steps, 4, B), if given, receive u and the filter output after each step.
+        """
+        idc_buf, stim_buf = self._buffers(steps)
+        if np.ndim(i_dc) == 0:
+            idc_buf.fill(i_dc)
+            idc = idc_buf
+        else:
+            idc = i_dc
+        use_fb = fb is not None
+        fbk = fb if use_fb else self._empty_fb
+        record = tr_u is not None
+        tu = tr_u if record else self._empty_u
+        to = tr_out if tr_out is not None else (np.zeros((steps, 4, self.size)) if record else self._empty_out)
+        st = stim if stim is not None else stim_buf
+        _run(steps, self.u, self.v, self.cp, self.fu, self.fv, self.lp, self.fp, self.has_filter, coupled, idc, st,
+             fbk, use_fb, tu, to, record)
+
+
+# --------------------------------------------------------------------------------------
+# One network with its genome.
+
+
+@dataclass(frozen=True)
+class CPGState:
+    """The state of one CPG (and its filter, if any) between calls.
+
+    ``u``, ``v``: shape (4, 3), limbs LH, RH, LF, RF, neurons A, B, IN.  With a filter,
+    ``filter_u``, ``filter_v`` (shape (6,)) and ``lowpass``, the low-passed stimulus I_f
+    of the last step (MODEL 3.3), so consecutive calls continue one another exactly.
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    filter_u: np.ndarray | None = None
+    filter_v: np.ndarray | None = None
+    lowpass: float = 0.0
+
+    def __post_init__(self):
+        for name in ("u", "v", "filter_u", "filter_v"):
+            a = getattr(self, name)
+            if a is not None:
+                a = np.array(a, dtype=np.float64)
+                a.setflags(write=False)
+                object.__setattr__(self, name, a)
+
+
+def _as_cpg_genome(genome) -> CPGGenome:
+    if isinstance(genome, CPGGenome):
+        return genome
+    return CPGGenome.from_alleles(genome)
+
+
+class CPG:
+    """One CPG network with its genome, and optionally its input filter.
+
+    ``CPG(genome, filter=None)``: ``genome`` is a :class:`~corob.genome.CPGGenome` or 32
+    alleles; ``filter`` a :class:`~corob.genome.FilterGenome`, 62 alleles, or None.
+    """
+
+    def __init__(self, genome, filter=None):
+        self.genome = _as_cpg_genome(genome)
+        self.filter = None if filter is None else as_filter_genome(filter)
+        self.packed = pack_cpg(self.genome.cpg)
+        self.packed_filter = None if self.filter is None else pack_filter(self.filter.params)
+
+    @property
+    def params(self) -> CPGParams:
+        return self.genome.cpg
+
+    def initial_state(self, seed, filter_seed=None) -> CPGState:
+        """The seeded state (MODEL 11.3); the filter's from ``default_rng(filter_seed or seed + 1)``."""
+        u, v = initial_cpg_state(seed)
+        if self.filter is None:
+            return CPGState(u=u, v=v)
+        if filter_seed is None:
+            if seed is None:
+                raise ValueError("a CPG with a filter needs an integer seed (or an explicit filter_seed)")
+            filter_seed = seed + 1
+        fu, fv = initial_filter_state(filter_seed)
+        return CPGState(u=u, v=v, filter_u=fu, filter_v=fv, lowpass=0.0)
+
+    def stepper(self, state: CPGState) -> Stepper:
+        """In-place kernel buffers holding ``state`` (for loops that step thousands of times)."""
+        u = state.u.reshape(N_UNITS, 1)
+        v = state.v.reshape(N_UNITS, 1)
+        if self.filter is None:
+            return Stepper(self.packed[:, None], u, v)
+        if state.filter_u is None:
+            raise ValueError("this CPG has a filter, but the state has no filter_u/filter_v: use initial_state()")
+        return Stepper(self.packed[:, None], u, v, self.packed_filter[:, None], state.filter_u[:, None],
+                       state.filter_v[:, None], np.array([state.lowpass]))
+
+    @staticmethod
+    def state_of(stepper: Stepper, index: int = 0) -> CPGState:
+        """The :class:`CPGState` of network ``index`` of a stepper."""
+        u = stepper.u[:, index].reshape(N_LIMBS, N_NEURONS)
+        v = stepper.v[:, index].reshape(N_LIMBS, N_NEURONS)
+        if not stepper.has_filter:
+            return CPGState(u=u, v=v)
+        return CPGState(u=u, v=v, filter_u=stepper.fu[:, index], filter_v=stepper.fv[:, index],
+                        lowpass=float(stepper.lp[index]))
+
+    def _inputs(self, steps, i_dc, stimulus, feedback):
+        steps = _check_steps(steps)
+        idc = _per_step(i_dc, steps, "i_dc")
+        stim = None
+        if stimulus is not None:
+            if self.filter is None:
+                raise ValueError("a stimulus needs a filter: build CPG(genome, filter=...) to feed impulses")
+            stim = _per_step(stimulus, steps, "stimulus")
+        fb = None
+        if feedback is not None:
+            fb = np.asarray(feedback, dtype=np.float64)
+            if fb.ndim != 3 or fb.shape[1:] != (N_LIMBS, 2) or fb.shape[0] < steps:
+                raise ValueError(f"feedback must have shape (steps >= {steps}, 4, 2), got {fb.shape}")
+            # (steps, limb, neuron) -> (steps, 4*neuron + limb, 1)
+            fb = np.ascontiguousarray(fb[:steps].transpose(0, 2, 1).reshape(steps, 8, 1))
+        return steps, idc, stim, fb
+
+    def advance(self, state: CPGState, steps: int, i_dc, stimulus=None, feedback=None) -> CPGState:
+        """The state after ``steps`` Euler steps.
+
+        ``i_dc``: scalar or per-step array (length >= steps).  ``stimulus``: per-step impulse
+        train (1 where an impulse falls), needs a filter.  ``feedback``: per-step input to
+        neurons A and B, shape (steps, 4, 2).  Missing inputs are zero.
+        """
+        steps, idc, stim, fb = self._inputs(steps, i_dc, stimulus, feedback)
+        st = self.stepper(state)
+        st.step(steps, idc, stim, fb)
+        return self.state_of(st)
+
+    def record(self, state: CPGState, steps: int, i_dc, stimulus=None, feedback=None):
+        """``(final_state, u)`` with ``u`` shape (steps, 4, 3): ``u[k]`` is u after k + 1 steps."""
+        final, u, _ = self.record_all(state, steps, i_dc, stimulus, feedback)
+        return final, u
+
+    def record_all(self, state: CPGState, steps: int, i_dc, stimulus=None, feedback=None):
+        """``(final_state, u, filter_out)``: as :meth:`record`, plus the filter output per step.
+
+        ``filter_out`` has shape (steps, 4): M h(u_f - 0.15) into each limb's interneuron
+        (zeros without a filter).
+        """
+        steps, idc, stim, fb = self._inputs(steps, i_dc, stimulus, feedback)
+        st = self.stepper(state)
+        tr_u = np.empty((steps, N_UNITS, 1))
+        tr_out = np.zeros((steps, N_LIMBS, 1))
+        st.step(steps, idc, stim, fb, tr_u=tr_u, tr_out=tr_out)
+        return self.state_of(st), tr_u[:, :, 0].reshape(steps, N_LIMBS, N_NEURONS), tr_out[:, :, 0]
+
+
+def _check_steps(steps) -> int:
+    if isinstance(steps, (bool, np.bool_)) or not isinstance(steps, (int, np.integer)) or steps < 0:
+        raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
+    return int(steps)
+
+
+def _per_step(x, steps: int, name: str) -> np.ndarray:
+    """A scalar or per-step series as a (steps, 1) float array; shorter than steps is an error."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim == 0:
+        return np.full((steps, 1), float(a))
+    if a.ndim != 1:
+        raise ValueError(f"{name} must be a scalar or a 1-D per-step array, got shape {a.shape}")
+    if a.shape[0] < steps:
+        raise ValueError(f"{name} has {a.shape[0]} steps, fewer than the {steps} requested")
+    return np.ascontiguousarray(a[:steps, None])
+
+
+# --------------------------------------------------------------------------------------
+# A population at once.
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """What :func:`run_batch` returns.  Shapes: B networks, ``steps`` steps.
+
+    ``u``, ``v``: (B, 4, 3) final states; ``filter_u``, ``filter_v``: (B, 6) or None;
+    ``lowpass``: (B,) or None; ``trace``: (B, steps, 4, 3) or None (``trace[:, k]`` is u
+    after k + 1 steps); ``filter_out``: (B, steps, 4) or None.
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    filter_u: np.ndarray | None = None
+    filter_v: np.ndarray | None = None
+    lowpass: np.ndarray | None = None
+    trace: np.ndarray | None = field(default=None, repr=False)
+    filter_out: np.ndarray | None = field(default=None, repr=False)
+
+
+def _per_step_batch(x, steps, nb, name):
+    """Kernel layout (steps, B), or (steps, 1) for a series all networks share."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim == 0:
+        return np.full((steps, 1), float(a))
+    if a.ndim == 1:
+        if a.shape[0] < steps:
+            raise ValueError(f"{name} has {a.shape[0]} steps, fewer than the {steps} requested")
+        return np.ascontiguousarray(a[:steps, None])
+    if a.ndim == 2 and a.shape[0] == nb:
+        if a.shape[1] < steps:
+            raise ValueError(f"{name} has {a.shape[1]} steps, fewer than the {steps} requested")
+        return np.ascontiguousarray(a[:, :steps].T)
+    raise ValueError(f"{name} must be a scalar, (steps,) or (B={nb}, steps), got shape {a.shape}")
+
+
+def run_batch(
+    cpg_params,
+    u,
+    v,
+    steps: int,
+    i_dc,
+    *,
+    stimulus=None,
+    feedback=None,
+    filter_params=None,
+    filter_u=None,
+    filter_v=None,
+    lowpass=None,
+    record: bool = False,
+) -> BatchResult:
+    """Step a population of B networks, each with its own genome, with one compiled kernel.
+
+    Parameters (B networks):
+
+    * ``cpg_params``: (B, 36) packed CPGs (:func:`pack_cpg`), or a list of genomes.
+    * ``u``, ``v``: (B, 4, 3) states.
+    * ``i_dc``: scalar, (steps,) shared, or (B, steps).
+    * ``stimulus``: None, (steps,) shared or (B, steps) impulse trains; needs filters.
+    * ``feedback``: None or (B, steps, 4, 2) input to neurons A and B.
+    * ``filter_params``: None, or (B, 69) packed filters (:func:`corob.filter.pack_filter`)
+      or a list of filter genomes; then ``filter_u``, ``filter_v`` (B, 6) and ``lowpass`` (B,)
+      (zeros if omitted).  All B networks have a filter, or none does.
+    * ``record``: also return the u trace (B, steps, 4, 3) and the filter output (B, steps, 4).
+
+    Every network's result equals :meth:`CPG.advance` / :meth:`CPG.record` of the same genome
+    and state; networks do not interact.
+    """
+    steps = _check_steps(steps)
+    cp = _pack_many(cpg_params, pack_cpg, lambda g: _as_cpg_genome(g).cpg, CPG_PACK_SIZE, "cpg_params")
+    nb = cp.shape[0]
+    u = np.asarray(u, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    for name, a in (("u", u), ("v", v)):
+        if a.shape != (nb, N_LIMBS, N_NEURONS):
+            raise ValueError(f"{name} must have shape ({nb}, 4, 3), got {a.shape}")
+    idc = _per_step_batch(i_dc, steps, nb, "i_dc")
+    fb = None
+    if feedback is not None:
+        f = np.asarray(feedback, dtype=np.float64)
+        if f.ndim != 4 or f.shape[0] != nb or f.shape[2:] != (N_LIMBS, 2) or f.shape[1] < steps:
+            raise ValueError(f"feedback must have shape ({nb}, steps >= {steps}, 4, 2), got {f.shape}")
+        fb = np.ascontiguousarray(f[:, :steps].transpose(1, 3, 2, 0).reshape(steps, 8, nb))
+    fp = None
+    if filter_params is not None:
+        fp = _pack_many(filter_params, pack_filter, lambda g: as_filter_genome(g).params, FILTER_PACK_SIZE,
+                        "filter_params")
+        if fp.shape[0] != nb:
+            raise ValueError(f"filter_params has {fp.shape[0]} filters for {nb} CPGs")
+    elif stimulus is not None:
+        raise ValueError("a stimulus needs filters: pass filter_params")
+    st = Stepper(
+        cp.T,
+        u.reshape(nb, N_UNITS).T,
+        v.reshape(nb, N_UNITS).T,
+        None if fp is None else fp.T,
+        None if fp is None else _state_rows(filter_u, nb, "filter_u"),
+        None if fp is None else _state_rows(filter_v, nb, "filter_v"),
+        None if fp is None else (np.zeros(nb) if lowpass is None else np.asarray(lowpass, dtype=np.float64)),
+    )
+    stim = None if stimulus is None else _per_step_batch(stimulus, steps, nb, "stimulus")
+    tr_u = np.empty((steps, N_UNITS, nb)) if record else None
+    tr_out = np.zeros((steps, N_LIMBS, nb)) if record else None
+    st.step(steps, idc, stim, fb, tr_u=tr_u, tr_out=tr_out)
+    return BatchResult(
+        u=st.u.T.reshape(nb, N_LIMBS, N_NEURONS).copy(),
+        v=st.v.T.reshape(nb, N_LIMBS, N_NEURONS).copy(),
+        filter_u=None if fp is None else st.fu.T.copy(),
+        filter_v=None if fp is None else st.fv.T.copy(),
+        lowpass=None if fp is None else st.lp.copy(),
+        trace=None if not record else tr_u.transpose(2, 0, 1).reshape(nb, steps, N_LIMBS, N_NEURONS),
+        filter_out=None if not record or fp is None else tr_out.transpose(2, 0, 1).copy(),
+    )
+
+
+def _pack_many(items, pack, decode, size, name):
+    if isinstance(items, np.ndarray) and items.dtype.kind == "f":
+        if items.ndim != 2 or items.shape[1] != size:
+            raise ValueError(f"{name} must have shape (B, {size}), got {items.shape}")
+        return np.ascontiguousarray(items)
+    try:
+        return np.stack([pack(decode(g)) for g in items])
+    except GenomeError:
+        raise
+    except TypeError:
+        raise ValueError(f"{name} must be a (B, {size}) array or a list of genomes") from None
+
+
+def _state_rows(x, nb, name):
+    if x is None:
+        return np.zeros((N_FILTER, nb))
+    a = np.asarray(x, dtype=np.float64)
+    if a.shape != (nb, N_FILTER):
+        raise ValueError(f"{name} must have shape ({nb}, 6), got {a.shape}")
+    return a.T
