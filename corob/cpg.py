@@ -108,6 +108,24 @@ def _update(uu, vv, h0, h1, h2, a, kap, u0, bias, w0, w1, w2, bgain, gam, drive,
     return un, vn
 
 
+@njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
+def _flush_subnormal(v, fv):
+    """Zero the v of neurons silent so long that v decayed below 1e-290.
+
+    A silent neuron's v decays geometrically into subnormals after ~1e5 steps (20 min of
+    play), where every multiply takes a microcode assist (2x slower steps, measured); the
+    kernel calls this every 1024 steps and at the end of each call.
+    """
+    for r in range(v.shape[0]):
+        for b in range(v.shape[1]):
+            if abs(v[r, b]) < 1e-290:
+                v[r, b] = 0.0
+    for r in range(fv.shape[0]):
+        for b in range(fv.shape[1]):
+            if abs(fv[r, b]) < 1e-290:
+                fv[r, b] = 0.0
+
+
 @njit(inline="always", cache=True, error_model="numpy", fastmath=_FASTMATH)
 def _dot6(m0, m1, m2, m3, m4, m5, x0, x1, x2, x3, x4, x5):
     return ((((m0 * x0 + m1 * x1) + m2 * x2) + m3 * x3) + m4 * x4) + m5 * x5
@@ -231,6 +249,8 @@ def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, u
                                              cp[_DRIVE + k, b], 0.0, 0.0, drive[b], dt)
                             u[r, b] = un
                             v[r, b] = vn
+        if (n & 1023) == 1023:
+            _flush_subnormal(v, fv)
         if record:
             for r in range(12):
                 for b in range(nb):
@@ -238,6 +258,7 @@ def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, u
             for i in range(4):
                 for b in range(nb):
                     tr_out[n, i, b] = z_in[i, b]
+    _flush_subnormal(v, fv)
 
 
 # --------------------------------------------------------------------------------------
