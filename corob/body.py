@@ -35,13 +35,27 @@ from __future__ import annotations
 import math
 import os
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Callable, NamedTuple
 
-import mujoco
 import numpy as np
 
 from corob import units
+
+_GL_HELP = (
+    "Rendering on a headless machine needs MUJOCO_GL=egl (with the libegl1 package) or "
+    "MUJOCO_GL=osmesa (with libosmesa6)"
+)
+
+try:
+    import mujoco
+except (AttributeError, OSError, RuntimeError) as _e:
+    # mujoco loads the GL backend named by MUJOCO_GL at import time, and a missing
+    # library surfaces as an obscure error from deep inside PyOpenGL.
+    raise ImportError(
+        f"importing mujoco failed while loading the MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} "
+        f"backend ({type(_e).__name__}: {_e}). {_GL_HELP}; MUJOCO_GL=disable skips GL altogether"
+    ) from _e
 
 __all__ = [
     "PAPER_THETA_C",
@@ -88,15 +102,32 @@ class Morphology:
     Change one with ``dataclasses.replace(morph, upper_leg_m=0.12)``; every derived figure
     (:attr:`height_norm_m`, :attr:`substeps`) is computed from the fields, so it follows.
 
-    Actuator gains: the real Solo runs joint PD at 1 kHz with kp 5 Nm/rad, kd 0.1 Nms/rad;
-    driven by commands that jump every 0.1 s by up to 0.9 rad, that lightly damped servo
-    (kd/kp = 0.02 s) overshoots and flips the robot within seconds.  The defaults keep the
-    servo overdamped with a time constant kv/kp = 0.1 s, one decision interval, which
-    smooths the 10 Hz command steps into ramps while the stiffness is still enough to carry
-    the body (see ``benchmarks/body_speed.py`` and ``tests/test_body.py`` for the checks).
+    The defaults were chosen by running paper CPG genomes on this body through the 30 s
+    schedule of MODEL 4 (a plain NumPy CPG, 80 normal-body genomes, theta_C amplitude
+    0.015 or 0.05); the figures below come from those runs.
 
-    Contact: friction 1.0 (rubber foot on a hard floor) with MuJoCo's default soft-contact
-    time constant; a settled foot creeps by well under 1 mm/s.
+    Actuator gains: the real Solo runs joint PD at 1 kHz with kp 5 Nm/rad, kd 0.1 Nms/rad.
+    Driven by commands that jump every 0.1 s by up to 0.9 rad, a servo damped that lightly
+    (kd/kp = 0.02 s) kept only 4-14% of the genomes upright (H > 0.75) for 30 s.  An
+    overdamped servo with kv/kp = 0.1 s, one decision interval, smooths the 10 Hz command
+    steps into ramps: kp 10 / 15 / 20 Nm/rad with kv = 0.1 kp kept 75 / 86 / 85% upright
+    (44 / 65 / 71% at theta_C 0.05), and kp 15 holds the standing sag to 3%.  The 2.7 Nm
+    torque limit still saturates in fast gaits.
+
+    Armature: the reflected rotor inertia of Solo's 9:1 drives is of order 1e-3 kg m^2.
+    With the links alone (a few 1e-4 kg m^2) the joints have millisecond modes that a 5 ms
+    step resolves badly; at 2e-3 the stage displacements at 5 ms correlate 0.87-0.99 with
+    a 0.5 ms reference (0.56-0.94 at 5e-4), while at 0.5 ms 2e-3 and 5e-4 give the same
+    walking (correlation >= 0.92).
+
+    Timestep: 5 ms (20 steps a decision).  10 ms lowers that correlation to 0.43-0.94;
+    2.5 ms raises it to 0.89-1.0 at twice the cost.
+
+    Contact: friction 1.0 (a rubber foot on a hard floor), elliptic cones, MuJoCo's
+    default soft contact (about 1 mm penetration when standing).  A standing robot does
+    not creep; pushed horizontally with 1/3 of its weight its feet creep by 1 cm/s.  In fast
+    gaits the stance feet do scuff: the servos drive them at the friction limit (median
+    |F_t|/F_n about 0.4), whatever the cone type or noslip iterations.
     """
 
     name: str = "normal"
@@ -133,10 +164,10 @@ class Morphology:
     knee_range_rad: float = 2.8
     # Actuators.
     torque_limit_nm: float = 2.7
-    kp_nm_per_rad: float = 10.0
-    kv_nms_per_rad: float = 1.0
-    #: Reflected rotor inertia, about 9**2 x 6e-6 kg m^2 for Solo's 9:1 drives.
-    armature_kgm2: float = 5e-4
+    kp_nm_per_rad: float = 15.0
+    kv_nms_per_rad: float = 1.5
+    #: Reflected rotor inertia per joint (see the class docstring).
+    armature_kgm2: float = 2e-3
     # Contact.
     friction: float = 1.0
     # Simulation.
@@ -197,8 +228,8 @@ class Morphology:
         fixed figure of the body, computed from the geometry with the lowest foot on the
         floor, not a per-genome one: it is then a physical height comparable across genomes
         and plays the role of the reference's per-body normaliser (0.4 m normal, 0.2 m
-        short, MODEL 4).  Standing genomes reach H of about 0.9 to 1.1, as their zero angles
-        differ from the nominal pose; gravity sags a loaded stance by about 1%.
+        short, MODEL 4).  The paper genomes' zero poses stand at H = 0.81 to 1.2, and gravity
+        sags the nominal stance to H = 0.97 (mostly hip abduction yielding under load).
         """
         hip, leg, knee = nominal_pose(self)
         return _stance_height_m(self, hip, leg, knee)
@@ -290,16 +321,28 @@ def _f(*values: float) -> str:
 
 
 def _solver_options(morph: Morphology) -> dict:
-    # Newton converges on this small, well-conditioned model in a few iterations; the caps
-    # only bound the cost of the rare hard step (a fall onto the base and knees).
     return {
         "timestep": _f(morph.timestep_s),
-        "integrator": "implicitfast",  # integrates the actuators' kv damping implicitly
-        "cone": "pyramidal",
+        # Integrates the actuators' kv damping implicitly, so the stiff servo damping
+        # stays stable at a few-millisecond step.
+        "integrator": "implicitfast",
+        # Elliptic cones: isotropic friction, half the pyramidal cones' soft-contact creep
+        # and no slower on this model.
+        "cone": "elliptic",
+        # Newton converges in one to three iterations here; the caps only bound the cost
+        # of a rare hard step (a fall onto the base and knees).
         "solver": "Newton",
         "iterations": "20",
         "ls_iterations": "10",
     }
+
+
+def _look_at_xyaxes(direction: np.ndarray) -> str:
+    """A camera's ``xyaxes`` that look along ``direction`` with the world z up in the image."""
+    d = direction / np.linalg.norm(direction)
+    right = np.cross(d, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    return _f(*right, *np.cross(right, d))
 
 
 def build_mjcf(morph: Morphology, timestep_s: float | None = None) -> str:
@@ -312,13 +355,13 @@ def build_mjcf(morph: Morphology, timestep_s: float | None = None) -> str:
     The keyframe ``nominal`` holds the nominal pose standing on the floor.
     """
     if timestep_s is not None:
-        from dataclasses import replace
-
         morph = replace(morph, timestep_s=timestep_s)
     m = morph
     root = ET.Element("mujoco", model=f"corob_{m.name}")
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
-    ET.SubElement(root, "option", _solver_options(m))
+    option = ET.SubElement(root, "option", _solver_options(m))
+    # One robot is one constraint island: island discovery is pure overhead (7%).
+    ET.SubElement(option, "flag", island="disable")
     visual = ET.SubElement(root, "visual")
     ET.SubElement(visual, "global", offwidth="1920", offheight="1080", azimuth="120", elevation="-20")
     ET.SubElement(visual, "quality", shadowsize="4096")
@@ -348,8 +391,8 @@ def build_mjcf(morph: Morphology, timestep_s: float | None = None) -> str:
     ET.SubElement(vis, "geom", contype="0", conaffinity="0", group="1")
 
     world = ET.SubElement(root, "worldbody")
-    ET.SubElement(world, "light", name="sun", type="directional", pos="0 0 4", dir=".3 .3 -1",
-                  diffuse=".7 .7 .7", castshadow="true")
+    ET.SubElement(world, "light", name="fill", type="directional", pos="0 0 4", dir="-.3 .5 -1",
+                  diffuse=".3 .3 .3", specular="0 0 0", castshadow="false")
     ET.SubElement(world, "geom", name="floor", type="plane", size="0 0 0.05", material="floor",
                   contype="0", conaffinity="1", condim="3", friction=_f(m.friction, 0.005, 0.0001))
 
@@ -358,9 +401,13 @@ def build_mjcf(morph: Morphology, timestep_s: float | None = None) -> str:
     ET.SubElement(base, "freejoint", name="root")
     ET.SubElement(base, "geom", name="base", type="box", material="base", mass=_f(m.base_mass_kg),
                   size=_f(m.base_length_m / 2, m.base_width_m / 2, m.base_height_m / 2))
-    ET.SubElement(base, "camera", name="track", mode="trackcom", pos="0.3 -1.4 0.35",
-                  xyaxes="1 0.2 0 0 0 1", fovy="40")
-    ET.SubElement(base, "site", name="imu", size="0.005")
+    # The light and the camera follow the robot's centre of mass, so shadows and framing
+    # stay right however far it walks.
+    ET.SubElement(base, "light", name="spot", mode="trackcom", pos="0 0 2.5", dir="0 0 -1",
+                  diffuse=".7 .7 .7", cutoff="60", exponent="1", castshadow="true")
+    cam_pos = np.array([0.7, -1.1, 0.25])
+    ET.SubElement(base, "camera", name="track", mode="trackcom", pos=_f(*cam_pos),
+                  xyaxes=_look_at_xyaxes(-cam_pos), fovy="45")
 
     for i, limb in enumerate(LIMBS):
         fx, sy = _FORE[i], _SIDE[i]
@@ -369,7 +416,7 @@ def build_mjcf(morph: Morphology, timestep_s: float | None = None) -> str:
         ET.SubElement(shoulder, "joint", name=f"{limb}_HAA", axis=_f(-sy, 0, 0),
                       range=_f(-m.hip_range_rad, m.hip_range_rad))
         # The shoulder (HAA-to-HFE link with the HFE motor) reaches in toward the base
-        # centre; its mass sits there, so it is given as an explicit inertial.
+        # centre and its mass sits there: an explicit inertial, as Solo-12's URDF has it.
         ET.SubElement(shoulder, "inertial", pos=_f(-fx * m.shoulder_com_inset_m, sy * 0.01, 0),
                       mass=_f(m.shoulder_mass_kg), diaginertia="3e-05 0.00041 0.00041")
         hfe = (-fx * m.hfe_inset_x_m, sy * m.hfe_dy_m, 0)
@@ -473,8 +520,6 @@ class Body:
         elif not isinstance(morphology, Morphology):
             raise TypeError(f"morphology must be a Morphology or a name, got {morphology!r}")
         if timestep_s is not None:
-            from dataclasses import replace
-
             morphology = replace(morphology, timestep_s=timestep_s)
         self.morphology = morphology
         self.xml = build_mjcf(morphology)
@@ -636,16 +681,13 @@ def make_renderer(body: Body, width: int = 640, height: int = 480,
     The frame is uint8 shape (height, width, 3) from ``camera`` (the tracking camera by
     default).  Raises RuntimeError naming the GL backend to install when none works.
     """
-    backend = os.environ.get("MUJOCO_GL", "")
+    backend = os.environ.get("MUJOCO_GL", "") or "unset"
     try:
         renderer = mujoco.Renderer(body.model, height=height, width=width)
-    except ValueError:
+    except ValueError:  # a size beyond the offscreen buffer: the caller's mistake, said by MuJoCo
         raise
     except Exception as e:
-        raise RuntimeError(
-            f"cannot create a MuJoCo renderer (MUJOCO_GL={backend or 'unset'}): {e}. On a headless machine set "
-            "MUJOCO_GL=egl (needs the libegl1 package) or MUJOCO_GL=osmesa (libosmesa6)"
-        ) from e
+        raise RuntimeError(f"cannot create a MuJoCo renderer (MUJOCO_GL={backend}): {e}. {_GL_HELP}") from e
 
     def render() -> np.ndarray:
         renderer.update_scene(body.data, camera=camera)

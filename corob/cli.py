@@ -71,6 +71,169 @@ def _cmd_champions(args) -> int:
     return 0
 
 
+def _genomes(args):
+    """The CPG genome and optional filter genome named on the command line."""
+    from corob.genome import CPGGenome, FilterGenome, parse_alleles
+
+    if args.genome is None:
+        raise UsageError("give a CPG genome: --genome 3,9,4,... (32 alleles in 1..10)")
+    cpg = CPGGenome.from_alleles(parse_alleles(args.genome))
+    filt = None if args.filter is None else FilterGenome.from_alleles(parse_alleles(args.filter))
+    return cpg, filt
+
+
+def _ratios(text: str) -> tuple:
+    try:
+        vals = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise UsageError(f"--ratios must be comma-separated numbers, got {text!r}") from None
+    if not vals or any(not v > 0 for v in vals):
+        raise UsageError(f"--ratios must be positive numbers, got {text!r}")
+    return vals
+
+
+def _cmd_evaluate(args) -> int:
+    from corob.body import Body
+    from corob.evaluate import evaluate_cpg, evaluate_filter, natural_period_s
+
+    cpg, filt = _genomes(args)
+    body = Body(args.body)
+    res = evaluate_cpg(cpg, body, seed=args.seed, repeats=args.repeats, theta_c_amplitude=args.theta_c)
+    out = {"genome": str(cpg), "body": args.body, "seed": args.seed, "repeats": args.repeats,
+           "F": list(res.fitness)}
+    ev = res.evaluations
+    med = sorted(ev, key=lambda e: e.fitness[3])[len(ev) // 2]
+    out["stages"] = [vars(s) for s in med.stages]
+    out.update(period_s=med.period_s, corrmax=med.corrmax, corrind=med.corrind, gait=med.gait,
+               unstable=[e.unstable for e in ev if e.unstable])
+    if filt is not None:
+        t0 = args.t0 if args.t0 is not None else natural_period_s(cpg, body, seed=args.seed)
+        if t0 <= 0:
+            raise UsageError("this CPG has no natural period on this body, so a stimulus period cannot be set")
+        fr = evaluate_filter(cpg, filt, body, t0_s=t0, ratios=_ratios(args.ratios), seed=args.seed,
+                             repeats=args.filter_repeats, jitter=args.jitter)
+        out["filter"] = {"genome": str(filt), "t0_s": t0, "sigma0": fr.sigma0, "ratios": list(fr.ratios),
+                         "H": list(fr.height), "T_out_s": list(fr.t_out_s), "Q": list(fr.q), "HQ": list(fr.hq)}
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    f = out["F"]
+    print(f"body {args.body}, seed {args.seed}, median of {args.repeats}")
+    print(f"F1 {f[0]:8.3f}   F2 {f[1]:8.3f}   F3 {f[2]:8.3f}   F4 {f[3]:8.3f}")
+    for i, s in enumerate(out["stages"], 1):
+        print(f"  stage {i}: y {s['y_m']:7.3f} m   x {s['x_m']:7.3f} m   H {s['height']:6.3f}   tilt {s['tilt']:6.3f}")
+    print(f"period_s {out['period_s']:.4f}   corrmax {out['corrmax']:.3f}   gait {out['gait']}")
+    for reason in out["unstable"]:
+        print(f"  unstable evaluation: {reason}")
+    if filt is not None:
+        fo = out["filter"]
+        print(f"filter: T0 {fo['t0_s']:.4f} s, sigma0 {fo['sigma0']:.3f}")
+        for r, h, t, q in zip(fo["ratios"], fo["H"], fo["T_out_s"], fo["Q"]):
+            print(f"  ratio {r:6.3f}: H {h:6.3f}   T_out {t:.4f} s   Q {q:.3f}")
+    return 0
+
+
+def _cmd_render(args) -> int:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from corob import units
+    from corob.body import Body
+    from corob.evaluate import constant_schedule, cpg_schedule, natural_period_s
+    from corob.stimulus import impulse_train, stimulus_period_steps
+    from corob.video import record_video
+
+    cpg, filt = _genomes(args)
+    body = Body(args.body)
+    frames = int(round(args.duration / units.DECISION_S))
+    if args.schedule == "cpg":
+        sched = cpg_schedule(body.morphology.theta_c_amplitude)
+        frames = sched.frames
+    else:
+        sched = constant_schedule(args.i_dc, args.theta_c, frames)
+    stim = None
+    if filt is not None and args.ratio is not None:
+        t0 = args.t0 if args.t0 is not None else natural_period_s(cpg, body, seed=args.seed)
+        p = stimulus_period_steps(args.ratio, t0)
+        stim = impulse_train(p, frames * units.STEPS_PER_DECISION, skip_every=args.skip_every)
+        on0, on1 = (int(round(x / units.STEP_S)) for x in (args.stim_on, args.stim_off or args.duration))
+        stim[:on0] = 0.0
+        stim[on1:] = 0.0
+    path, r = record_video(cpg, body, sched, args.out, seed=args.seed, filter=filt, stimulus=stim, fps=args.fps,
+                           width=args.width, height=args.height)
+    print(f"wrote {path} ({r.frames / 10:.1f} s simulated{', unstable: ' + r.unstable if r.unstable else ''})")
+    return 0
+
+
+def _cmd_evolve(args) -> int:
+    from corob.evolve import EvolutionConfig, evolve, resume
+
+    if args.stage == "resume":
+        st = resume(args.run, workers=args.workers, backend=args.backend, address=args.address,
+                    generations=args.gens)
+        print(f"{args.run}: generation {st.generation + 1}/{st.config.generations} done, "
+              f"{st.evaluations} evaluations in {st.wall_s:.0f} s")
+        return 0
+    common = dict(body=args.body, seed=args.seed, init_files=tuple(args.init or ()))
+    for name in ("pop", "gens", "repeats", "partitions", "cxpb"):
+        v = getattr(args, name)
+        if v is not None:
+            common["generations" if name == "gens" else name] = v
+    if args.stage == "cpg":
+        cfg = EvolutionConfig(stage="cpg", theta_c_amplitude=args.theta_c, **common)
+    else:
+        from corob.body import Body
+        from corob.evaluate import natural_period_s
+        from corob.genome import CPGGenome, parse_alleles
+
+        if args.cpg is None:
+            raise UsageError("the filter stage needs --cpg GENOME (32 alleles) or a preset name")
+        cpg = _cpg_from_arg(args.cpg, args.body)
+        t0 = args.t0
+        if t0 is None:
+            t0 = natural_period_s(cpg, Body(args.body))
+            if t0 <= 0:
+                raise UsageError("this CPG has no natural period on this body; a filter cannot be evolved for it")
+        cfg = EvolutionConfig.paper_filter(cpg=tuple(cpg.alleles), t0_s=t0, surrogate=args.surrogate, **common)
+    st = evolve(cfg, args.out, workers=args.workers, backend=args.backend, address=args.address)
+    print(f"{args.out}: {st.generation + 1} generations, {st.evaluations} evaluations in {st.wall_s:.0f} s; "
+          f"next: corob select {args.out}")
+    return 0
+
+
+def _cpg_from_arg(text: str, body: str):
+    from corob.genome import CPGGenome, parse_alleles
+
+    if any(ch.isdigit() for ch in text) and "," in text:
+        return CPGGenome.from_alleles(parse_alleles(text))
+    try:
+        from corob import presets
+    except ImportError:
+        raise UsageError(f"--cpg {text!r} is neither a genome nor a known preset") from None
+    return presets.load(text).cpg
+
+
+def _cmd_select(args) -> int:
+    from corob.evolve.final import finalize
+
+    picks = finalize(args.run, repeats=args.repeats, seed=args.seed, workers=args.workers, backend=args.backend)
+    if args.json:
+        print(json.dumps(picks))
+        return 0
+    print(f"{args.run}: {picks['rule']}")
+    for p in picks["picks"]:
+        if picks["stage"] == "cpg":
+            f = p["fitness"]
+            print(f"  F{p['m']}*  F = ({f[0]:.3f}, {f[1]:.3f}, {f[2]:.3f}, {f[3]:.3f})  period {p['period_s']:.4f} s  "
+                  f"{p['gait']}  genome {','.join(map(str, p['alleles']))}")
+        else:
+            print(f"  mean Q {p['mean_q']:.3f}  H {['%.2f' % h for h in p['H']]}  Q {['%.2f' % q for q in p['Q']]}"
+                  f"  genome {','.join(map(str, p['alleles']))}")
+    if not picks["picks"]:
+        print("  nothing qualifies")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="corob", description="A quadruped robot that falls into step with a rhythm.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -92,6 +255,82 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=_cmd_champions)
 
+    def genome_args(p):
+        p.add_argument("--genome", help="CPG genome: 32 comma-separated alleles in 1..10")
+        p.add_argument("--filter", help="filter genome: 62 comma-separated alleles in 1..10")
+        p.add_argument("--body", default="normal", help="morphology: normal or short")
+        p.add_argument("--seed", type=int, default=111)
+
+    e = sub.add_parser("evaluate", help="F1..F4 of a CPG on the MuJoCo body; with --filter, H, T_out, Q per ratio")
+    genome_args(e)
+    e.add_argument("--repeats", type=int, default=3, help="evaluations (seeds seed, seed+1, ...); median reported")
+    e.add_argument("--theta-c", type=float, default=None, help="theta_C amplitude, action units (default: the body's)")
+    e.add_argument("--ratios", default="0.618,1,1.618", help="stimulus period / natural period, comma-separated")
+    e.add_argument("--t0", type=float, default=None, help="natural period in s (default: measured on the body)")
+    e.add_argument("--filter-repeats", type=int, default=1, help="runs per ratio (median)")
+    e.add_argument("--jitter", type=float, default=0.0, help="stimulus jitter, fraction of the period")
+    e.add_argument("--json", action="store_true")
+    e.set_defaults(func=_cmd_evaluate)
+
+    r = sub.add_parser("render", help="a headless video (MP4/GIF) or PNG strip of the robot")
+    genome_args(r)
+    r.add_argument("--out", required=True, help="output file: .mp4, .gif or .png")
+    r.add_argument("--schedule", choices=("cpg", "constant"), default="constant",
+                   help="cpg: the 30 s three-stage evaluation; constant: --i-dc and --theta-c held")
+    r.add_argument("--duration", type=float, default=10.0, help="seconds (constant schedule)")
+    r.add_argument("--i-dc", type=float, default=0.5)
+    r.add_argument("--theta-c", type=float, default=0.0)
+    r.add_argument("--ratio", type=float, default=None, help="stimulate at this ratio of T0 (needs --filter)")
+    r.add_argument("--t0", type=float, default=None, help="natural period in s (default: measured)")
+    r.add_argument("--stim-on", type=float, default=0.0, help="stimulus on at this time, s")
+    r.add_argument("--stim-off", type=float, default=None, help="stimulus off at this time, s")
+    r.add_argument("--skip-every", type=int, default=0, help="drop every n-th impulse (0: none)")
+    r.add_argument("--fps", type=int, default=20)
+    r.add_argument("--width", type=int, default=640)
+    r.add_argument("--height", type=int, default=480)
+    r.set_defaults(func=_cmd_render)
+
+    ev = sub.add_parser("evolve", help="NSGA-III evolution of CPGs or filters (resumable)")
+    evs = ev.add_subparsers(dest="stage", required=True)
+    for stage in ("cpg", "filter"):
+        sp = evs.add_parser(stage, help=f"evolve {stage}s")
+        sp.add_argument("--body", default="normal")
+        sp.add_argument("--seed", type=int, default=1, help="the one seed that decides the run")
+        sp.add_argument("--out", required=True, help="run folder (checkpoints, logbook)")
+        sp.add_argument("--pop", type=int, default=None)
+        sp.add_argument("--gens", type=int, default=None)
+        sp.add_argument("--repeats", type=int, default=None, help="evaluations per individual (median)")
+        sp.add_argument("--partitions", type=int, default=None, help="NSGA-III reference-point partitions")
+        sp.add_argument("--cxpb", type=float, default=None)
+        sp.add_argument("--init", nargs="+", help="genome files to seed the initial population")
+        sp.add_argument("--workers", type=int, default=None, help="parallel evaluations (default: all cores)")
+        sp.add_argument("--backend", choices=("processes", "ray"), default="processes")
+        sp.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
+        if stage == "cpg":
+            sp.add_argument("--theta-c", type=float, default=None, help="theta_C amplitude (default: the body's)")
+        else:
+            sp.add_argument("--cpg", help="the CPG genome (32 alleles) or a preset name")
+            sp.add_argument("--t0", type=float, default=None, help="its natural period in s (default: measured)")
+            sp.add_argument("--surrogate", choices=("disembodied",), default=None,
+                           help="score filters on the disembodied CPG (fast); re-score embodied with corob select")
+        sp.set_defaults(func=_cmd_evolve)
+    sp = evs.add_parser("resume", help="continue a run from its checkpoint")
+    sp.add_argument("run")
+    sp.add_argument("--gens", type=int, default=None, help="extend to this many generations")
+    sp.add_argument("--workers", type=int, default=None)
+    sp.add_argument("--backend", choices=("processes", "ray"), default="processes")
+    sp.add_argument("--address", default=None)
+    sp.set_defaults(func=_cmd_evolve)
+
+    se = sub.add_parser("select", help="re-evaluate a run's final population and pick (F*_m, best filter)")
+    se.add_argument("run")
+    se.add_argument("--repeats", type=int, default=None, help="re-evaluations per genome (default 15 CPG, 5 filter)")
+    se.add_argument("--seed", type=int, default=111)
+    se.add_argument("--workers", type=int, default=None)
+    se.add_argument("--backend", choices=("processes", "ray"), default="processes")
+    se.add_argument("--json", action="store_true")
+    se.set_defaults(func=_cmd_select)
+
     d = sub.add_parser("demo", help="the embedded default job: the paper's champions, analysed")
     d.set_defaults(func=_cmd_champions, body=None, i_dc=0.5, seed=111, json=False)
     return p
@@ -102,7 +341,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (GenomeError, UsageError, ValueError, FileNotFoundError) as e:
+    except (GenomeError, UsageError, ValueError, FileNotFoundError, RuntimeError) as e:
+        # EvolutionError and GenomeError are ValueErrors too.
         print(f"corob {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -375,7 +375,7 @@ class CPG:
         return self.genome.cpg
 
     def initial_state(self, seed, filter_seed=None) -> CPGState:
-        """The seeded state (MODEL 11.3); the filter's from ``default_rng(filter_seed or seed + 1)``."""
+        """The seeded state (MODEL 11.3); the filter's from ``default_rng(filter_seed)``, or ``seed + 1`` if None."""
         u, v = initial_cpg_state(seed)
         if self.filter is None:
             return CPGState(u=u, v=v)
@@ -541,7 +541,9 @@ def run_batch(
     * ``record``: also return the u trace (B, steps, 4, 3) and the filter output (B, steps, 4).
 
     Every network's result equals :meth:`CPG.advance` / :meth:`CPG.record` of the same genome
-    and state; networks do not interact.
+    and state to rounding (the vectorised path fuses multiply-adds in other places than the
+    one-network path, so the last bits differ; chaotic genomes amplify that); networks do
+    not interact.
     """
     steps = _check_steps(steps)
     cp = _pack_many(cpg_params, pack_cpg, lambda g: _as_cpg_genome(g).cpg, CPG_PACK_SIZE, "cpg_params")

@@ -64,3 +64,79 @@ def cpg_properties(genomes, *, i_dc: float = 0.5, seed: int = 111, burn_in: int 
             out.append(CPGProperties(genome=str(g), period_s=units.steps_to_s(int(p)), period_steps=int(p),
                                      corrmax=float(cmax), corrind=int(cind), gait=analysis.gait_label(cmax, cind)))
     return out
+
+
+@dataclass(frozen=True)
+class FilterScore:
+    """Disembodied filter scores per ratio: T_out (s) and Q; H is taken as 1 (no body)."""
+
+    t_out_s: tuple
+    q: tuple
+    sigma0: float
+
+    @property
+    def hq(self) -> tuple:
+        return self.q
+
+
+def filter_scores(cpg_genome, filters, *, t0_s: float, ratios, seeds, jitter: float = 0.0, frames: int = 400,
+                  skip_every: int = 4, i_dc: float = 0.5) -> list[FilterScore]:
+    """The filter evaluation of MODEL 5 on the disembodied CPG, a whole population in one batch.
+
+    The surrogate of the evolution engine: the paper's data show the embodied period is almost
+    always the disembodied one, so Q can be scored without the body.  Seeds and schedule are
+    those of :func:`corob.evaluate.evaluate_filter` with one run per ratio: for filter i with
+    seed s, run k seeds the CPG with s + 3k, the filter with s + 3k + 1, the jitter with
+    s + 3k + 2; sigma_0 uses seed s (CPG) and s + 1 (filter).
+    """
+    from corob.cpg import Stepper
+    from corob.filter import initial_filter_state, pack_filter
+    from corob.genome import FilterGenome
+    from corob.stimulus import impulse_train, stimulus_period_steps
+
+    cg = cpg_genome if isinstance(cpg_genome, CPGGenome) else CPGGenome.from_alleles(cpg_genome)
+    fgs = [f if isinstance(f, FilterGenome) else FilterGenome.from_alleles(f) for f in filters]
+    seeds = [int(s) for s in seeds]
+    if len(seeds) != len(fgs):
+        raise ValueError(f"{len(fgs)} filters but {len(seeds)} seeds")
+    nf, nr = len(fgs), len(ratios)
+    cp1 = pack_cpg(cg.cpg)
+    fpk = np.stack([pack_filter(f.params) for f in fgs])
+    n_steps = frames * units.STEPS_PER_DECISION
+
+    # sigma_0: no burn-in, no stimulus, 4801 steps.
+    u = np.stack([initial_cpg_state(s)[0] for s in seeds])
+    fu = np.stack([initial_filter_state(s + 1)[0] for s in seeds])
+    st = Stepper(np.repeat(cp1[:, None], nf, 1), u.reshape(nf, 12).T, np.zeros((12, nf)), fpk.T, fu.T,
+                 np.zeros((6, nf)), np.zeros(nf))
+    s0_steps = 4801
+    tr_u = np.empty((s0_steps, 12, nf))
+    tr_out = np.zeros((s0_steps, 4, nf))
+    st.step(s0_steps, i_dc, tr_u=tr_u, tr_out=tr_out)
+    sig0 = [analysis.sigma0(tr_out[:, :, i]) for i in range(nf)]
+
+    # Stimulated runs: network b = i * nr + k.
+    b_seeds = [(s, k) for s in seeds for k in range(nr)]
+    u = np.stack([initial_cpg_state(s + 3 * k)[0] for s, k in b_seeds])
+    fu = np.stack([initial_filter_state(s + 3 * k + 1)[0] for s, k in b_seeds])
+    nb = nf * nr
+    periods = [stimulus_period_steps(r, t0_s) for r in ratios]
+    stim = np.stack([impulse_train(periods[k], n_steps, skip_every=skip_every, jitter=jitter, seed=s + 3 * k + 2)
+                     for s, k in b_seeds]).T.copy()
+    st = Stepper(np.repeat(cp1[:, None], nb, 1), u.reshape(nb, 12).T, np.zeros((12, nb)),
+                 np.repeat(fpk, nr, 0).T, fu.T, np.zeros((6, nb)), np.zeros(nb))
+    st.step(BURN_IN_STEPS, i_dc, coupled=False)
+    tr_u = np.empty((n_steps, 12, nb))
+    st.step(n_steps, i_dc, stim, tr_u=tr_u, tr_out=np.zeros((n_steps, 4, nb)))
+    traces = tr_u.transpose(2, 0, 1).reshape(nb, n_steps, 4, 3)
+    out = []
+    for i in range(nf):
+        t_out, q = [], []
+        for k, ratio in enumerate(ratios):
+            t_in = units.steps_to_s(periods[k])
+            lag = analysis.max_lag_steps(2.25 * t_in)
+            t = units.steps_to_s(analysis.period_steps(traces[i * nr + k], max_lag=lag))
+            t_out.append(t)
+            q.append(float(analysis.q_score(t, ratio, t0_s, sig0[i], delivered_period_s=t_in)))
+        out.append(FilterScore(tuple(t_out), tuple(q), float(sig0[i])))
+    return out

@@ -434,7 +434,7 @@ def read_genome_file(path) -> GenomeFile:
             fit = _literal(line, path, i + 1)
             if not isinstance(fit, tuple):
                 fit = (fit,)
-            records.append(GenomeRecord(pending[0], tuple(float(x) for x in fit), pending[1]))
+            records.append(GenomeRecord(pending[0], _fitness(fit, path, i + 1), pending[1]))
             pending = None
         elif re.match(r"^[\d\s,]+$", line):
             if pending is not None:
@@ -448,6 +448,13 @@ def read_genome_file(path) -> GenomeFile:
     if not records:
         raise GenomeError(f"{path}: no genome lines found")
     return GenomeFile(path=path, family=family, header=header, logbook=logbook, records=records)
+
+
+def _fitness(values, path: Path, lineno: int) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in values)
+    except (TypeError, ValueError):
+        raise GenomeError(f"{path}:{lineno}: a fitness must be a tuple of numbers, got {values!r}"[:200]) from None
 
 
 def _check_record(vals, path: Path, lineno: int) -> tuple[int, ...]:
@@ -472,10 +479,14 @@ def _read_json(path: Path, text: str) -> GenomeFile:
         raise GenomeError(f"{path}: invalid JSON ({e})") from None
     records = []
     if isinstance(doc, dict) and "genomes" in doc:
+        if not isinstance(doc["genomes"], list):
+            raise GenomeError(f"{path}: 'genomes' must be a list of genomes, got {type(doc['genomes']).__name__}")
         for k, item in enumerate(doc["genomes"]):
             alleles = item.get("alleles") if isinstance(item, dict) else item
-            fitness = tuple(item.get("fitness") or ()) if isinstance(item, dict) else ()
-            records.append(GenomeRecord(_check_record(alleles, path, k + 1), tuple(map(float, fitness)), k + 1))
+            fitness = (item.get("fitness") or ()) if isinstance(item, dict) else ()
+            if not isinstance(fitness, (list, tuple)):
+                fitness = (fitness,)
+            records.append(GenomeRecord(_check_record(alleles, path, k + 1), _fitness(fitness, path, k + 1), k + 1))
     elif isinstance(doc, dict) and "cpg" in doc:
         records.append(GenomeRecord(_check_record(doc["cpg"], path, 1), (), 1))
     else:

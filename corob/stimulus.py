@@ -41,7 +41,8 @@ def impulse_train(period_steps: int, n_steps: int, skip_every=4, jitter: float =
     """
     period_steps = _check_int("period_steps", period_steps, 1)
     n_steps = _check_int("n_steps", n_steps, 0)
-    if not np.isfinite(jitter) or jitter < 0:
+    if isinstance(jitter, (bool, np.bool_)) or not isinstance(jitter, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(jitter) or jitter < 0:
         raise ValueError(f"jitter must be a non-negative fraction of the period, got {jitter!r}")
     if skip_every not in (None, 0):
         skip_every = _check_int("skip_every", skip_every, 1)
@@ -66,7 +67,9 @@ def onsets_to_train(onset_times_s, n_steps: int, *, start_s: float = 0.0) -> np.
     t = np.asarray(onset_times_s, dtype=np.float64).ravel()
     if not np.all(np.isfinite(t)):
         raise ValueError("onset times must be finite numbers of seconds")
-    k = np.floor((t - start_s) / units.STEP_S).astype(np.int64)
+    # An onset exactly on a step boundary (k * STEP_S, as analysis.onset_times returns) must land
+    # in step k; the division can round it to just below k.
+    k = np.floor((t - start_s) / units.STEP_S + 1e-9).astype(np.int64)
     k = k[(k >= 0) & (k < n_steps)]
     train = np.zeros(n_steps)
     train[k] = 1.0

@@ -1,0 +1,532 @@
+"""The embodied evaluation: the CPG (and filter) driving the MuJoCo quadruped (MODEL 2.2-2.4, 4, 5).
+
+The controller-body loop, once per 0.1 s decision ("frame" j):
+
+1. observe the base (before the CPG steps, as the reference did): position, heading,
+   height, tilt, and the tilt feedback into neurons A and B (MODEL 2.4);
+2. run the decision's 12 CPG steps (with the filter and its stimulus slice, if any);
+3. turn the change of h(u_A), h(u_B) over the decision into leg and knee targets
+   (MODEL 2.2: ``2 ramp S0(2 amp (old - new)) + zero (+ theta_C for the leg)``, 1 action
+   unit = 90 degrees, no left/right sign flip: the body is mirror-symmetric, MODEL 11.4);
+4. move the joint targets from the previous decision's to the new ones in
+   ``interp_chunks`` equal steps across the decision's physics steps, then check the
+   simulation is sound.
+
+Step 4 is corob's choice: the reference's Unity joints received a new target every 0.1 s.
+Jumping targets (up to 0.9 rad at the knee) drive a stiff servo into impacts that flipped
+a prototype body; ramping them over the decision is what a servo's trajectory generator
+does and kept every tested paper genome upright (see ``tests/test_evaluate.py``).
+
+Timing: the CPG's 12 steps of a decision happen at its start, from the observation at its
+start; the physics then runs ``body.substeps`` steps (20 at the default 5 ms).
+
+Pure functions compute stage measures and fitness terms from a :class:`Rollout`, so each
+fitness term can be checked on synthetic stage measurements.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import mujoco
+import numpy as np
+from numba import njit
+
+from corob import analysis, units
+from corob.body import Body, standing_pose
+from corob.cpg import CPG, CPGState, _run
+from corob.genome import CPGGenome, FilterGenome
+from corob.stimulus import impulse_train, stimulus_period_steps
+
+__all__ = [
+    "Schedule",
+    "cpg_schedule",
+    "constant_schedule",
+    "Rollout",
+    "rollout",
+    "StageMeasure",
+    "stage_measures",
+    "fitness_terms",
+    "CPGEvaluation",
+    "CPGResult",
+    "evaluate_cpg",
+    "FilterRun",
+    "FilterResult",
+    "evaluate_filter",
+    "natural_period_s",
+    "sigma0",
+    "UNSTABLE_FITNESS",
+    "FILTER_RATIOS",
+    "FILTER_RATIOS_FINAL",
+]
+
+#: The fitness of an evaluation whose simulation went unstable: worse than anything a
+#: physical run scores (the paper's worst recorded were -6.5, -54, -5.2, 2.6), yet finite,
+#: so NSGA-III's normalisation stays finite.
+UNSTABLE_FITNESS = (-10.0, -60.0, -10.0, 0.0)
+#: Stimulus period ratios of the filter evolution and of the final evaluation (MODEL 5).
+FILTER_RATIOS = (0.618, 1.0, 1.618)
+FILTER_RATIOS_FINAL = (0.618, 0.786, 1.0, 1.272, 1.618)
+
+#: Frames of one stage of the CPG evaluation, and of the theta_C and amplitude ramps (MODEL 4).
+STAGE_FRAMES = 100
+RAMP_FRAMES = 20
+#: Burn-in CPG steps before the first frame (MODEL 1.4).
+BURN_IN_STEPS = 1000
+#: Signs of the tilt feedback per limb, CPG order (MODEL 2.4): R +1 on the left, F +1 on the hind limbs.
+_R = np.array([1.0, -1.0, 1.0, -1.0])
+_F = np.array([1.0, 1.0, -1.0, -1.0])
+
+
+# --------------------------------------------------------------------------------------
+# Schedules
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """Per-frame inputs of a run.  ``i_dc`` and ``theta_c`` (action units) have shape (frames,)."""
+
+    i_dc: np.ndarray
+    theta_c: np.ndarray
+    burn_in_i_dc: float
+    stage_frames: int
+
+    @property
+    def frames(self) -> int:
+        return int(self.i_dc.shape[0])
+
+    @property
+    def stages(self) -> int:
+        return max(1, self.frames // self.stage_frames)
+
+
+def cpg_schedule(theta_c_amplitude: float, dc=(1.0, 0.5, 0.5, 1.0), stage_frames: int = STAGE_FRAMES,
+                 ramp_frames: int = RAMP_FRAMES) -> Schedule:
+    """The three-stage schedule of the CPG evaluation (MODEL 4).
+
+    I_DC sweeps dc[s] -> dc[s+1] linearly within stage s (1 -> 0.5, 0.5, 0.5 -> 1); theta_C is
+    -A through stage 1, then ramps to +A over the first ``ramp_frames`` of stage 2 and holds.
+    The burn-in runs at dc[0].
+    """
+    a = float(theta_c_amplitude)
+    targets = (-a, a, a)
+    n_stages = len(dc) - 1
+    i_dc, theta = [], []
+    for j in range(n_stages * stage_frames):
+        s, m = divmod(j, stage_frames)
+        i_dc.append(dc[s] + (dc[s + 1] - dc[s]) * m / stage_frames)
+        prev = targets[s - 1] if s > 0 else targets[0]
+        theta.append(prev + (targets[s] - prev) * min(m / ramp_frames, 1.0))
+    return Schedule(np.array(i_dc), np.array(theta), float(dc[0]), stage_frames)
+
+
+def constant_schedule(i_dc: float, theta_c: float, frames: int) -> Schedule:
+    """Constant I_DC and theta_C for ``frames`` decisions, burn-in at the same I_DC (one stage)."""
+    return Schedule(np.full(frames, float(i_dc)), np.full(frames, float(theta_c)), float(i_dc), frames)
+
+
+# --------------------------------------------------------------------------------------
+# The loop
+
+
+@dataclass
+class Rollout:
+    """What one run of the controller-body loop recorded.  F = frames run (may stop early).
+
+    ``position`` (F + 1, 3) base centre at the start of each frame and after the last;
+    ``heading_rad`` (F + 1,); ``height_m`` and ``tilt`` (F,) at the start of each frame;
+    ``u`` (12 F, 4, 3) neuron states after each CPG step; ``filter_out`` (12 F, 4) or None;
+    ``targets_rad`` (F, 3, 4) rows hip, leg, knee; ``joints_rad`` (F, 3, 4) at the end of
+    each frame; ``contacts`` (F, 4); ``unstable`` the reason the run stopped early, or None.
+    """
+
+    position: np.ndarray
+    heading_rad: np.ndarray
+    height_m: np.ndarray
+    tilt: np.ndarray
+    u: np.ndarray
+    filter_out: np.ndarray | None
+    targets_rad: np.ndarray
+    joints_rad: np.ndarray
+    contacts: np.ndarray
+    frames: int
+    height_norm_m: float
+    unstable: str | None = None
+
+
+@njit(cache=True, error_model="numpy")
+def _decide(xmat, gains, u, v, cp, fu, fv, lp, fp, has_filter, idc, stim, fb, tr_u, tr_out, old_h, amp, zero,
+            ramp, theta_c, out_rad):
+    """One decision's controller work: tilt feedback, 12 CPG steps, leg and knee targets.
+
+    ``xmat`` (9,) the base's rotation; ``gains`` (2, 8) side- and front-tilt gains per
+    feedback row (4 * neuron + limb); ``old_h`` (8,) h(u_A), h(u_B) at the previous decision's
+    end, updated in place; ``amp``/``zero`` (2,) leg and knee amplitude and zero angle;
+    ``out_rad`` (8,) receives leg targets then knee targets, rad.  Returns (side, front tilt).
+    """
+    # Body z axis = column 2, x axis = column 0 of the row-major rotation (MODEL 2.4 in MuJoCo's frame).
+    top_x, top_y = xmat[2], xmat[5]
+    front_x, front_y, front_z = xmat[0], xmat[3], xmat[6]
+    side = top_x * front_y - top_y * front_x
+    front = front_z
+    steps = idc.shape[0]
+    for n in range(steps):
+        for r in range(8):
+            fb[n, r, 0] = gains[0, r] * side + gains[1, r] * front
+    _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, True, idc, stim, fb, True, tr_u, tr_out, True)
+    for i in range(4):
+        for k in range(2):
+            h = u[3 * i + k, 0]
+            h = h * (h > 0.0)
+            delta = old_h[4 * k + i] - h
+            old_h[4 * k + i] = h
+            x = 2.0 * amp[k] * delta
+            s0 = 1.0 / (1.0 + math.exp(-x)) - 0.5
+            cmd = 2.0 * ramp * s0 + zero[k] + (theta_c if k == 0 else 0.0)
+            out_rad[4 * k + i] = cmd * (math.pi / 2.0)
+    return side, front
+
+
+def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, stimulus=None,
+            filter_seed: int | None = None, interp_chunks: int = 4, observer=None,
+            observe_every: int | None = None) -> Rollout:
+    """Run the controller-body loop for ``schedule.frames`` decisions.
+
+    ``genome``: CPG genome or alleles; ``filter``: filter genome, alleles or None; ``stimulus``:
+    per-CPG-step impulse train of length >= 12 x frames (needs a filter).  ``seed`` seeds the
+    CPG state (MODEL 11.3), ``filter_seed`` the filter's (default seed + 1).  The CPG (and
+    filter, uncoupled, MODEL 11.5) burn in for 1000 steps at ``schedule.burn_in_i_dc``.
+    ``observer(body, frame)``, if given, is called every ``observe_every`` physics steps
+    (default: once per decision), e.g. to render a video.  Stops early, recording the reason,
+    if the simulation goes unstable.
+    """
+    cpg = CPG(genome, filter)
+    g = cpg.genome
+    bp = g.body
+    frames = schedule.frames
+    spd = units.STEPS_PER_DECISION
+    n_steps = frames * spd
+    stim = None
+    if stimulus is not None:
+        if cpg.filter is None:
+            raise ValueError("a stimulus needs a filter")
+        stim = np.asarray(stimulus, dtype=np.float64)
+        if stim.ndim != 1 or stim.shape[0] < n_steps:
+            raise ValueError(f"stimulus must be a 1-D train of at least {n_steps} steps, got shape {stim.shape}")
+        stim = np.ascontiguousarray(stim[:n_steps, None])
+    if interp_chunks < 1 or body.substeps % interp_chunks:
+        raise ValueError(f"interp_chunks must divide the {body.substeps} physics steps of a decision, "
+                         f"got {interp_chunks}")
+
+    state = cpg.initial_state(seed, filter_seed)
+    st = cpg.stepper(state)
+    st.step(BURN_IN_STEPS, schedule.burn_in_i_dc, coupled=False)
+
+    m, d = body.model, body.data
+    hip0, leg0, knee0 = standing_pose(bp, float(schedule.theta_c[0]))
+    body.reset(hip0, leg0, knee0)
+    hip_ids, leg_ids, knee_ids = body.actuator_ids
+    lk_ids = np.concatenate([leg_ids, knee_ids])
+    ctrl = d.ctrl
+    bid = body.base_body_id
+
+    gains = np.stack([
+        np.concatenate([bp.q_a_side * _R, bp.q_b_side * _R]),
+        np.concatenate([bp.q_a_front * _F, bp.q_b_front * _F]),
+    ])
+    amp = np.array([bp.leg_amp, bp.knee_amp])
+    zero = np.array([bp.leg_zero, bp.knee_zero])
+    old_h = np.concatenate([np.maximum(st.u[0::3, 0], 0.0), np.maximum(st.u[1::3, 0], 0.0)])
+
+    rec_u = np.empty((frames, spd, 12, 1))
+    rec_out = np.zeros((frames, spd, 4, 1))
+    position = np.zeros((frames + 1, 3))
+    heading = np.zeros(frames + 1)
+    height = np.zeros(frames)
+    tilt = np.zeros(frames)
+    targets = np.zeros((frames, 3, 4))
+    joints = np.zeros((frames, 3, 4))
+    contacts = np.zeros((frames, 4), dtype=bool)
+    idc_buf = np.empty((spd, 1))
+    fb = np.zeros((spd, 8, 1))
+    zero_stim = np.zeros((spd, 1))
+    new = np.empty(8)
+    prev = ctrl[lk_ids].copy()
+    chunk = body.substeps // interp_chunks
+    observe_every = observe_every or body.substeps
+    frac = np.arange(1, interp_chunks + 1) / interp_chunks
+    unstable = None
+    done = 0
+    sub_count = 0
+    for j in range(frames):
+        xmat = d.xmat[bid]
+        position[j] = d.xpos[bid]
+        heading[j] = math.atan2(xmat[3], xmat[0])
+        height[j] = d.xpos[bid, 2]
+        ramp = j / RAMP_FRAMES if j < RAMP_FRAMES else 1.0
+        idc_buf.fill(schedule.i_dc[j])
+        s = stim[j * spd:(j + 1) * spd] if stim is not None else zero_stim
+        side, front = _decide(xmat, gains, st.u, st.v, st.cp, st.fu, st.fv, st.lp, st.fp, st.has_filter, idc_buf,
+                              s, fb, rec_u[j], rec_out[j], old_h, amp, zero, ramp, float(schedule.theta_c[j]), new)
+        tilt[j] = math.hypot(side, front)
+        targets[j, 0] = hip0
+        targets[j, 1] = new[:4]
+        targets[j, 2] = new[4:]
+        step_delta = new - prev
+        for c in range(interp_chunks):
+            ctrl[lk_ids] = prev + frac[c] * step_delta
+            if observer is None:
+                mujoco.mj_step(m, d, nstep=chunk)
+            else:
+                for _ in range(chunk):
+                    mujoco.mj_step(m, d)
+                    sub_count += 1
+                    if sub_count % observe_every == 0:
+                        observer(body, j)
+        prev = new.copy()
+        joints[j] = body.joint_angles()
+        contacts[j] = body.foot_contacts()
+        done = j + 1
+        unstable = body.instability()
+        if unstable is not None:
+            break
+    position[done] = d.xpos[bid]
+    heading[done] = math.atan2(d.xmat[bid, 3], d.xmat[bid, 0])
+    u_trace = rec_u[:done].reshape(done * spd, 4, 3)
+    f_out = rec_out[:done].reshape(done * spd, 4) if cpg.filter is not None else None
+    return Rollout(position=position[:done + 1], heading_rad=heading[:done + 1], height_m=height[:done],
+                   tilt=tilt[:done], u=u_trace, filter_out=f_out, targets_rad=targets[:done],
+                   joints_rad=joints[:done], contacts=contacts[:done], frames=done,
+                   height_norm_m=body.height_norm_m, unstable=unstable)
+
+
+# --------------------------------------------------------------------------------------
+# Stage measures and fitness (MODEL 4), small pure functions
+
+
+@dataclass(frozen=True)
+class StageMeasure:
+    """One stage: forward distance ``y_m`` and sideways ``x_m`` in the stage-start heading frame,
+    mean normalised height ``height`` and mean tilt magnitude ``tilt``."""
+
+    y_m: float
+    x_m: float
+    height: float
+    tilt: float
+
+
+def stage_measures(r: Rollout, stage_frames: int) -> list[StageMeasure]:
+    """Per-stage y, x, H, tilt of a rollout (MODEL 4).
+
+    Displacement from the stage's first frame to the next stage's first frame (the last
+    stage ends after the last frame: corob counts the final 0.1 s the reference missed,
+    MODEL 10 item 14), projected on the heading at the stage start.
+    """
+    out = []
+    for s in range(max(1, r.frames // stage_frames)):
+        a, b = s * stage_frames, min((s + 1) * stage_frames, r.frames)
+        dx, dy = r.position[b, :2] - r.position[a, :2]
+        psi = r.heading_rad[a]
+        fwd = dx * math.cos(psi) + dy * math.sin(psi)
+        side = -dx * math.sin(psi) + dy * math.cos(psi)
+        out.append(StageMeasure(float(fwd), float(side), float(np.mean(r.height_m[a:b]) / r.height_norm_m),
+                                float(np.mean(r.tilt[a:b]))))
+    return out
+
+
+def f1(s: StageMeasure) -> float:
+    """Backward walking in stage 1: F1 = -y_1 - 0.2 x_1^2."""
+    return -s.y_m - 0.2 * s.x_m**2
+
+
+def f2(s: StageMeasure) -> float:
+    """Forward at 2.5 m per 10 s in stage 2: F2 = 5 y_2 - y_2^2 - 0.2 x_2^2."""
+    return 5 * s.y_m - s.y_m**2 - 0.2 * s.x_m**2
+
+
+def f3(s: StageMeasure) -> float:
+    """Forward walking in stage 3: F3 = y_3 - 0.2 x_3^2."""
+    return s.y_m - 0.2 * s.x_m**2
+
+
+def f4(stages) -> float:
+    """Upright and level: F4 = 6.25 mean(H) / (1 + mean(tilt))."""
+    h = float(np.mean([s.height for s in stages]))
+    t = float(np.mean([s.tilt for s in stages]))
+    return 6.25 * h / (1 + t)
+
+
+def fitness_terms(stages) -> tuple[float, float, float, float]:
+    """F1..F4 as coded in the reference (MODEL 4), each stage with its own sideways x_j."""
+    if len(stages) != 3:
+        raise ValueError(f"the CPG fitness needs 3 stages, got {len(stages)}")
+    return (f1(stages[0]), f2(stages[1]), f3(stages[2]), f4(stages))
+
+
+# --------------------------------------------------------------------------------------
+# The CPG evaluation
+
+
+@dataclass(frozen=True)
+class CPGEvaluation:
+    """One scored evaluation: fitness F1..F4, the stages, the embodied gait (stage 2)."""
+
+    seed: int
+    fitness: tuple
+    stages: tuple
+    period_s: float
+    corrmax: float
+    corrind: int
+    gait: str
+    unstable: str | None = None
+
+
+@dataclass(frozen=True)
+class CPGResult:
+    """The median fitness over repeated evaluations, and each evaluation."""
+
+    fitness: tuple
+    evaluations: tuple = field(repr=False)
+    body: str = "normal"
+
+    def as_dict(self) -> dict:
+        return {"fitness": list(self.fitness), "body": self.body,
+                "evaluations": [asdict(e) for e in self.evaluations]}
+
+
+def _gait_of(u: np.ndarray):
+    p = analysis.period_steps(u)
+    _, cmax, cind = analysis.limb_correlation(u)
+    return units.steps_to_s(p), float(cmax), int(cind), analysis.gait_label(cmax, cind)
+
+
+def evaluate_cpg_once(genome, body: Body, seed: int, theta_c_amplitude: float | None = None,
+                      interp_chunks: int = 4) -> CPGEvaluation:
+    """One evaluation on the three-stage schedule (MODEL 4)."""
+    amp = body.morphology.theta_c_amplitude if theta_c_amplitude is None else theta_c_amplitude
+    sched = cpg_schedule(amp)
+    r = rollout(genome, body, sched, seed=seed, interp_chunks=interp_chunks)
+    if r.unstable is not None:
+        return CPGEvaluation(seed, UNSTABLE_FITNESS, (), 0.0, 0.0, 0, "walk", r.unstable)
+    stages = stage_measures(r, sched.stage_frames)
+    spd = units.STEPS_PER_DECISION
+    period_s, cmax, cind, gait = _gait_of(r.u[STAGE_FRAMES * spd:2 * STAGE_FRAMES * spd])
+    fit = fitness_terms(stages)
+    if not all(math.isfinite(f) for f in fit):
+        return CPGEvaluation(seed, UNSTABLE_FITNESS, tuple(stages), period_s, cmax, cind, gait, "non-finite fitness")
+    return CPGEvaluation(seed, fit, tuple(stages), period_s, cmax, cind, gait)
+
+
+def evaluate_cpg(genome, body="normal", *, seed: int = 111, repeats: int = 3,
+                 theta_c_amplitude: float | None = None) -> CPGResult:
+    """F1..F4 of a CPG genome on a body: the median over ``repeats`` evaluations with seeds seed, seed+1, ...
+
+    ``theta_c_amplitude`` defaults to the body's (0.05 action units for the MuJoCo bodies;
+    the paper's 0.015 is :data:`corob.body.PAPER_THETA_C`).
+    """
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    b = body if isinstance(body, Body) else Body(body)
+    evals = tuple(evaluate_cpg_once(genome, b, seed + i, theta_c_amplitude) for i in range(repeats))
+    fit = tuple(float(np.median([e.fitness[k] for e in evals])) for k in range(4))
+    return CPGResult(fitness=fit, evaluations=evals, body=b.morphology.name)
+
+
+# --------------------------------------------------------------------------------------
+# The filter evaluation (MODEL 5)
+
+
+def natural_period_s(genome, body="normal", *, seed: int = 111, frames: int = 300) -> float:
+    """The embodied natural period T0 in s at I_DC 0.5, theta_C 0, from the neurons (0: none)."""
+    b = body if isinstance(body, Body) else Body(body)
+    r = rollout(genome, b, constant_schedule(0.5, 0.0, frames), seed=seed)
+    if r.unstable is not None:
+        raise RuntimeError(f"the body went unstable measuring the natural period: {r.unstable}")
+    return units.steps_to_s(analysis.period_steps(r.u))
+
+
+def sigma0(genome, filter, *, seed: int = 111, steps: int = 4801, i_dc: float = 0.5) -> float:
+    """sigma_0 of MODEL 5: the filter output's spread with no stimulus, disembodied, no burn-in.
+
+    corob draws the initial state from ``seed`` (the reference used an unseeded one).
+    """
+    cpg = CPG(genome, filter)
+    _, _, out = cpg.record_all(cpg.initial_state(seed), steps, i_dc)
+    return analysis.sigma0(out)
+
+
+@dataclass(frozen=True)
+class FilterRun:
+    """One stimulated run: ratio, delivered period, H, T_out, Q."""
+
+    ratio: float
+    period_steps: int
+    height: float
+    t_out_s: float
+    q: float
+    unstable: str | None = None
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    """Per-ratio medians of H, T_out and Q over the repeats, sigma_0, and every run."""
+
+    ratios: tuple
+    t0_s: float
+    sigma0: float
+    height: tuple
+    t_out_s: tuple
+    q: tuple
+    runs: tuple = field(repr=False)
+
+    @property
+    def hq(self) -> tuple:
+        """H_k * Q_k per ratio (the evolution's objectives, from the medians)."""
+        return tuple(h * q for h, q in zip(self.height, self.q))
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["hq"] = list(self.hq)
+        return d
+
+
+def evaluate_filter(genome, filter, body="normal", *, t0_s: float, ratios=FILTER_RATIOS, seed: int = 111,
+                    repeats: int = 1, jitter: float = 0.0, frames: int = 400, skip_every: int = 4) -> FilterResult:
+    """The filter evaluation of MODEL 5 with corob's Q (delivered period, true lags).
+
+    For each ratio (ratio-major, ``repeats`` each; run i seeds the CPG with seed + 3i, the
+    filter with seed + 3i + 1 and the jitter with seed + 3i + 2): a 40 s run at I_DC 0.5,
+    theta_C 0, impulses every round(ratio * T0) CPG steps with every 4th skipped.
+    H = mean normalised height; T_out from the neurons with lags up to 2.25 x the stimulus
+    period; Q = 1 / (1 + |round(r) - r| / 0.1 + sigma_0 / 0.1), r = 2 T_out / T_in.
+    """
+    if not t0_s > 0:
+        raise ValueError(f"t0_s (the natural period in s) must be positive, got {t0_s!r}")
+    b = body if isinstance(body, Body) else Body(body)
+    s0 = sigma0(genome, filter, seed=seed)
+    sched = constant_schedule(0.5, 0.0, frames)
+    n_steps = frames * units.STEPS_PER_DECISION
+    runs = []
+    i = 0
+    for ratio in ratios:
+        p = stimulus_period_steps(ratio, t0_s)
+        for _ in range(repeats):
+            train = impulse_train(p, n_steps, skip_every=skip_every, jitter=jitter, seed=seed + 3 * i + 2)
+            r = rollout(genome, b, sched, seed=seed + 3 * i, filter=filter, stimulus=train,
+                        filter_seed=seed + 3 * i + 1)
+            if r.unstable is not None:
+                runs.append(FilterRun(ratio, p, 0.0, 0.0, 0.0, r.unstable))
+            else:
+                t_in = units.steps_to_s(p)
+                lag = analysis.max_lag_steps(2.25 * t_in)
+                t_out = units.steps_to_s(analysis.period_steps(r.u, max_lag=lag))
+                q = float(analysis.q_score(t_out, ratio, t0_s, s0, delivered_period_s=t_in))
+                runs.append(FilterRun(ratio, p, float(np.mean(r.height_m) / r.height_norm_m), t_out, q))
+            i += 1
+    med = lambda attr, k: float(np.median([getattr(x, attr) for x in runs[k * repeats:(k + 1) * repeats]]))  # noqa: E731
+    n = len(ratios)
+    return FilterResult(ratios=tuple(ratios), t0_s=t0_s, sigma0=s0,
+                        height=tuple(med("height", k) for k in range(n)),
+                        t_out_s=tuple(med("t_out_s", k) for k in range(n)),
+                        q=tuple(med("q", k) for k in range(n)), runs=tuple(runs))

@@ -1,0 +1,105 @@
+"""Evaluating a generation: in this process, in local worker processes, or on a Ray cluster.
+
+Every individual carries its own evaluation seed, so the results are the same whichever
+backend and however many workers evaluate them.  Each worker process compiles one MuJoCo
+body per morphology once and reuses it for every evaluation it is sent.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from dataclasses import dataclass
+
+__all__ = ["EvalResult", "evaluate_one", "make_pool", "LocalPool"]
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    fitness: tuple
+    unstable: str | None = None
+
+
+_BODIES: dict = {}  # per worker process: compiled bodies by morphology name
+
+
+def _body(name: str):
+    from corob.body import Body
+
+    b = _BODIES.get(name)
+    if b is None:
+        b = _BODIES[name] = Body(name)
+    return b
+
+
+def evaluate_one(task) -> EvalResult:
+    """Evaluate one individual: ``task = (config_json, generation, alleles, seed)``."""
+    from corob.evaluate import evaluate_cpg, evaluate_filter
+    from corob.evolve.engine import EvolutionConfig
+
+    cfg_json, gen, alleles, seed = task
+    cfg = EvolutionConfig.from_json(cfg_json)
+    body = _body(cfg.body)
+    if cfg.stage == "cpg":
+        res = evaluate_cpg(alleles, body, seed=seed, repeats=cfg.repeats, theta_c_amplitude=cfg.theta_c_amplitude)
+        reasons = [e.unstable for e in res.evaluations if e.unstable]
+        return EvalResult(tuple(res.fitness), reasons[0] if reasons else None)
+    jitter = 0.0 if gen < cfg.noise_free_generations else cfg.jitter
+    fr = evaluate_filter(cfg.cpg, alleles, body, t0_s=cfg.t0_s, ratios=cfg.ratios, seed=seed, repeats=cfg.repeats,
+                         jitter=jitter)
+    reasons = [r.unstable for r in fr.runs if r.unstable]
+    return EvalResult(tuple(fr.hq), reasons[0] if reasons else None)
+
+
+class LocalPool:
+    """Evaluate in this process (workers = 1), in spawned processes, or through Ray's Pool."""
+
+    def __init__(self, workers: int | None = None, backend: str = "processes", address: str | None = None):
+        if backend not in ("processes", "ray"):
+            raise ValueError(f"backend must be 'processes' or 'ray', got {backend!r}")
+        self.workers = workers or os.cpu_count() or 1
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.backend = backend
+        self._pool = None
+        if backend == "ray":
+            try:
+                import ray
+                from ray.util.multiprocessing import Pool as RayPool
+            except ImportError:
+                raise RuntimeError("the Ray backend needs ray: pip install 'corob[cluster]'") from None
+            if not ray.is_initialized():
+                ray.init(address=address, num_cpus=None if address else self.workers, include_dashboard=False,
+                         log_to_driver=False)
+            self._pool = RayPool(processes=self.workers)
+        elif self.workers > 1:
+            self._pool = mp.get_context("spawn").Pool(self.workers)
+
+    def evaluate(self, cfg, gen: int, genomes: list, seeds: list) -> list[EvalResult]:
+        if cfg.stage == "filter" and cfg.surrogate == "disembodied":
+            from corob.disembodied import filter_scores
+
+            jitter = 0.0 if gen < cfg.noise_free_generations else cfg.jitter
+            scores = filter_scores(cfg.cpg, genomes, t0_s=cfg.t0_s, ratios=cfg.ratios, seeds=seeds, jitter=jitter)
+            return [EvalResult(tuple(s.hq)) for s in scores]
+        cj = cfg.to_json()
+        tasks = [(cj, gen, list(g), int(s)) for g, s in zip(genomes, seeds)]
+        if self._pool is None:
+            return [evaluate_one(t) for t in tasks]
+        return list(self._pool.imap(evaluate_one, tasks, chunksize=1))
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def make_pool(workers=None, backend="processes", address=None) -> LocalPool:
+    return LocalPool(workers, backend, address)
