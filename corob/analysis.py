@@ -82,6 +82,10 @@ _TIE_RTOL = 1e-10
 _REST_RTOL = 1e-12
 
 
+#: Neuron outputs beyond this (or non-finite) mean the network diverged: no period, no correlation.
+_DIVERGED = 1e100
+
+
 def _relu(x):
     return np.maximum(x, 0.0)
 
@@ -139,12 +143,17 @@ def period_steps_batch(u_batch, *, start_fraction: float = 0.33, min_lag: int = 
     out = np.zeros(a.shape[0], dtype=int)
     if top <= min_lag or a.shape[0] == 0:
         return out  # nothing beyond the first lag to find a peak at
+    # A diverged network (Euler blow-up of a random genome) has no period; squaring its
+    # huge values would only overflow.
+    sound = np.abs(seg).max(axis=(1, 2), initial=0.0) < _DIVERGED
+    if not sound.all():
+        seg = np.where(sound[:, None, None], seg, 0.0)
     acf = _summed_acf(seg)
     window = acf[:, min_lag: top + 1]
     tol = _TIE_RTOL * np.abs(acf[:, :1]) + np.finfo(float).tiny
     best = np.argmax(window >= window.max(axis=1, keepdims=True) - tol, axis=1)
     lag = min_lag + best
-    return np.where(best == 0, 0, lag)
+    return np.where((best == 0) | ~sound, 0, lag)
 
 
 def period_steps(u, *, start_fraction: float = 0.33, min_lag: int = MIN_LAG_STEPS,
@@ -204,7 +213,7 @@ def limb_correlation(u, *, start_fraction: float = 0.5) -> tuple[np.ndarray, flo
     re = limb_signal(a[_segment_start(a.shape[0], start_fraction):]).real
     dx = np.diff(re, axis=0)
     c = np.zeros((4, 4))
-    if dx.shape[0] >= 2:
+    if dx.shape[0] >= 2 and np.abs(re).max(initial=0.0) < _DIVERGED:
         xc = dx - dx.mean(axis=0)
         norm = np.sqrt((xc * xc).sum(axis=0))
         scale = 1.0 + np.abs(re).max(axis=0)

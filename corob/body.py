@@ -116,9 +116,10 @@ class Morphology:
 
     Armature: the reflected rotor inertia of Solo's 9:1 drives is of order 1e-3 kg m^2.
     With the links alone (a few 1e-4 kg m^2) the joints have millisecond modes that a 5 ms
-    step resolves badly; at 2e-3 the stage displacements at 5 ms correlate 0.87-0.99 with
-    a 0.5 ms reference (0.56-0.94 at 5e-4), while at 0.5 ms 2e-3 and 5e-4 give the same
-    walking (correlation >= 0.92).
+    step resolves badly.  Measured by the per-genome forward displacement of each 10 s
+    stage (20 genomes per body), 5 ms with 2e-3 correlates 0.87-0.99 with a 0.5 ms
+    reference (0.56-0.94 with 5e-4), while at 0.5 ms 2e-3 and 5e-4 walk alike
+    (correlation >= 0.92).
 
     Timestep: 5 ms (20 steps a decision).  10 ms lowers that correlation to 0.43-0.94;
     2.5 ms raises it to 0.89-1.0 at twice the cost.
@@ -329,8 +330,8 @@ def _solver_options(morph: Morphology) -> dict:
         # Elliptic cones: isotropic friction, half the pyramidal cones' soft-contact creep
         # and no slower on this model.
         "cone": "elliptic",
-        # Newton converges in one to three iterations here; the caps only bound the cost
-        # of a rare hard step (a fall onto the base and knees).
+        # Newton takes 2 iterations (median; 6 at the 99th percentile, 9 at most) in
+        # walking; the caps only bound the cost of a pathological step.
         "solver": "Newton",
         "iterations": "20",
         "ls_iterations": "10",

@@ -138,7 +138,8 @@ class Rollout:
     ``heading_rad`` (F + 1,); ``height_m`` and ``tilt`` (F,) at the start of each frame;
     ``u`` (12 F, 4, 3) neuron states after each CPG step; ``filter_out`` (12 F, 4) or None;
     ``targets_rad`` (F, 3, 4) rows hip, leg, knee; ``joints_rad`` (F, 3, 4) at the end of
-    each frame; ``contacts`` (F, 4); ``unstable`` the reason the run stopped early, or None.
+    each frame and ``contacts`` (F, 4) (zeros unless recorded with ``detail``); ``unstable``
+    the reason the run stopped early, or None.
     """
 
     position: np.ndarray
@@ -188,9 +189,15 @@ def _decide(xmat, gains, u, v, cp, fu, fv, lp, fp, has_filter, idc, stim, fb, tr
     return side, front
 
 
+def _sound(d, bid: int, norm: float) -> bool:
+    """A cheap per-frame test: finite velocities and the base between the floor and 2 m."""
+    z = d.xpos[bid, 2]
+    return bool(math.isfinite(d.qvel.sum()) and 0.0 < z < 2.0)
+
+
 def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, stimulus=None,
             filter_seed: int | None = None, interp_chunks: int = 4, observer=None,
-            observe_every: int | None = None) -> Rollout:
+            observe_every: int | None = None, detail: bool = False) -> Rollout:
     """Run the controller-body loop for ``schedule.frames`` decisions.
 
     ``genome``: CPG genome or alleles; ``filter``: filter genome, alleles or None; ``stimulus``:
@@ -198,8 +205,9 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
     CPG state (MODEL 11.3), ``filter_seed`` the filter's (default seed + 1).  The CPG (and
     filter, uncoupled, MODEL 11.5) burn in for 1000 steps at ``schedule.burn_in_i_dc``.
     ``observer(body, frame)``, if given, is called every ``observe_every`` physics steps
-    (default: once per decision), e.g. to render a video.  Stops early, recording the reason,
-    if the simulation goes unstable.
+    (default: once per decision), e.g. to render a video.  ``detail`` also records joint
+    angles and foot contacts every frame (the evaluation does not need them).  Stops early,
+    recording the reason, if the simulation goes unstable.
     """
     cpg = CPG(genome, filter)
     g = cpg.genome
@@ -285,12 +293,16 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
                     if sub_count % observe_every == 0:
                         observer(body, j)
         prev = new.copy()
-        joints[j] = body.joint_angles()
-        contacts[j] = body.foot_contacts()
+        if detail:
+            joints[j] = body.joint_angles()
+            contacts[j] = body.foot_contacts()
         done = j + 1
-        unstable = body.instability()
-        if unstable is not None:
-            break
+        # The full check reads MuJoCo's warning counters, which persist, so once a second is
+        # enough for them; NaN and a thrown base are caught every frame by the cheap test.
+        if j % 10 == 9 or j == frames - 1 or not _sound(d, bid, body.height_norm_m):
+            unstable = body.instability()
+            if unstable is not None:
+                break
     position[done] = d.xpos[bid]
     heading[done] = math.atan2(d.xmat[bid, 3], d.xmat[bid, 0])
     u_trace = rec_u[:done].reshape(done * spd, 4, 3)

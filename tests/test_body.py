@@ -392,7 +392,13 @@ def test_a_sound_simulation_reports_no_instability(normal):
     assert normal.instability() is None and normal.check_stable() is None
 
 
-def test_nan_in_the_state_is_caught(normal):
+@pytest.fixture
+def quiet_log(tmp_path, monkeypatch):
+    """MuJoCo appends its warnings to MUJOCO_LOG.TXT in the working directory: keep it out of the repo."""
+    monkeypatch.chdir(tmp_path)
+
+
+def test_nan_in_the_state_is_caught(normal, quiet_log):
     normal.reset()
     normal.data.qvel[7] = np.nan
     assert "non-finite" in normal.instability()
@@ -415,7 +421,7 @@ def test_base_below_floor_or_flown_off_is_caught(normal):
     assert "flown off" in normal.instability()
 
 
-def test_absurd_gains_blow_up_into_a_reason_not_a_crash():
+def test_absurd_gains_blow_up_into_a_reason_not_a_crash(quiet_log):
     wild = dataclasses.replace(B.get_morphology("normal"), kp_nm_per_rad=1e9, kv_nms_per_rad=0.0,
                                torque_limit_nm=1e9, armature_kgm2=0.0)
     b = B.Body(wild)

@@ -335,7 +335,7 @@ def evolve(cfg: EvolutionConfig, out, *, workers: int | None = None, backend: st
         t = time.perf_counter()
         results = pool.evaluate(cfg, 0, pop, seeds)
         dt = time.perf_counter() - t
-        fit = [r.fitness for r in results]
+        fit = [list(r.fitness) for r in results]
         state = RunState(cfg, 0, pop, fit, seeds, [_log_row(0, len(pop), fit, dt)], len(pop), dt,
                          sum(r.unstable is not None for r in results))
         save(state, out)
@@ -369,7 +369,7 @@ def _continue(state: RunState, out: Path, pool, progress: bool, stop_after: int 
             results = pool.evaluate(cfg, gen, kids, seeds)
             dt = time.perf_counter() - t
             alleles = state.population + kids
-            fitness = state.fitness + [r.fitness for r in results]
+            fitness = state.fitness + [list(r.fitness) for r in results]
             all_seeds = state.seeds + seeds
             sel_seed = int(np.random.SeedSequence([cfg.seed, gen, 1]).generate_state(1)[0])
             keep = select_nsga3(alleles, fitness, cfg.pop, ref_points, sel_seed)
