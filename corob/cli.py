@@ -38,11 +38,63 @@ def _cmd_cpg_props(args) -> int:
     return 0
 
 
+def _champions_embodied(champs, args) -> int:
+    """Each champion through the embodied evaluation on its own morphology, beside the paper's figures."""
+    import numpy as np
+
+    from corob import paperdata, units
+    from corob.body import Body
+    from corob.disembodied import cpg_properties
+    from corob.evaluate import evaluate_cpg
+
+    bodies = {}
+    rows = []
+    recorded = {}
+    for c in champs:
+        key = (c.body, c.run)
+        if key not in recorded:
+            recorded[key] = {tuple(r.alleles): r.fitness for r in paperdata.evolution_final(c.body, c.run).records}
+        b = bodies.setdefault(c.body, Body(c.body))
+        res = evaluate_cpg(c.genome, b, seed=args.seed, repeats=args.repeats)
+        ev = sorted(res.evaluations, key=lambda e: e.fitness[3])[len(res.evaluations) // 2]
+        dis = cpg_properties([c.genome], i_dc=0.5, seed=args.seed)[0]
+        upright = bool(ev.stages) and all(s.height > 0.75 for s in ev.stages)
+        rows.append({"name": c.name, "body": c.body, "F": [round(x, 3) for x in res.fitness],
+                     "paper_F": [round(x, 3) for x in recorded[(c.body, c.run)][tuple(c.genome.alleles)]],
+                     "upright": upright, "walks": upright and abs(ev.stages[2].y_m) > 0.5,
+                     "period_s": ev.period_s, "disembodied_period_s": dis.period_s,
+                     "period_match": abs(ev.period_s - dis.period_s) <= units.STEP_S + 1e-9,
+                     "gait": ev.gait, "unstable": [e.unstable for e in res.evaluations if e.unstable]})
+    if args.json:
+        for r in rows:
+            print(json.dumps(r))
+        return 0
+    print(f"The paper's champions on corob's MuJoCo bodies (median of {args.repeats}, seed {args.seed}); "
+          "paper F: the Unity re-evaluation (_final).")
+    print(f"{'name':6} {'F1..F4 (corob)':>31} {'F1..F4 (paper)':>31} {'upright':>7} {'walks':>5} "
+          f"{'period':>7} {'disemb.':>7} gait")
+    for r in rows:
+        f = " ".join(f"{x:7.2f}" for x in r["F"])
+        pf = " ".join(f"{x:7.2f}" for x in r["paper_F"])
+        print(f"{r['name']:6} {f} {pf} {'yes' if r['upright'] else 'no':>7} {'yes' if r['walks'] else 'no':>5} "
+              f"{r['period_s']:7.4f} {r['disembodied_period_s']:7.4f} {r['gait']}")
+    n = len(rows)
+    allpos = sum(min(r["F"]) > 0 for r in rows)
+    corr = [float(np.corrcoef([r["F"][k] for r in rows], [r["paper_F"][k] for r in rows])[0, 1]) for k in range(4)]
+    print(f"\n{sum(r['upright'] for r in rows)}/{n} upright, {sum(r['walks'] for r in rows)}/{n} walk (|y_3| > 0.5 m), "
+          f"{allpos}/{n} all of F1..F4 positive; embodied period = disembodied (within one step) for "
+          f"{sum(r['period_match'] for r in rows)}/{n}; correlation with the paper's F1..F4: "
+          + ", ".join(f"{c:.2f}" for c in corr))
+    return 0
+
+
 def _cmd_champions(args) -> int:
     from corob import analysis, paperdata, units
     from corob.disembodied import cpg_properties
 
     champs = paperdata.champions(args.body)
+    if getattr(args, "embodied", False):
+        return _champions_embodied(champs, args)
     props = cpg_properties([c.genome for c in champs], i_dc=args.i_dc, seed=args.seed)
     rows = []
     for c, p in zip(champs, props):
@@ -253,6 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--i-dc", type=float, default=0.5)
     c.add_argument("--seed", type=int, default=111)
     c.add_argument("--json", action="store_true")
+    c.add_argument("--embodied", action="store_true", help="evaluate each on its MuJoCo body, beside the paper's F")
+    c.add_argument("--repeats", type=int, default=3, help="evaluations per champion with --embodied")
     c.set_defaults(func=_cmd_champions)
 
     def genome_args(p):

@@ -21,7 +21,7 @@ __all__ = ["record_video", "write_frames"]
 def write_frames(frames: list, out, fps: float) -> Path:
     """Write RGB frames (each (H, W, 3) uint8) as ``.mp4``/``.gif``, or as one ``.png`` strip.
 
-    A PNG strip lays up to 8 evenly spaced frames side by side.
+    A PNG contact sheet lays up to 8 evenly spaced frames in rows of 4.
     """
     out = Path(out)
     if not frames:
@@ -32,7 +32,11 @@ def write_frames(frames: list, out, fps: float) -> Path:
         except ImportError:
             raise RuntimeError("writing PNG needs imageio: pip install 'corob[render]'") from None
         idx = np.linspace(0, len(frames) - 1, min(8, len(frames))).round().astype(int)
-        iio.imwrite(out, np.concatenate([frames[i] for i in idx], axis=1))
+        tiles = [frames[i] for i in idx]
+        cols = min(4, len(tiles))
+        tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % cols)
+        rows = [np.concatenate(tiles[r:r + cols], axis=1) for r in range(0, len(tiles), cols)]
+        iio.imwrite(out, np.concatenate(rows, axis=0))
         return out
     if out.suffix.lower() not in (".mp4", ".gif"):
         raise ValueError(f"unsupported video format {out.suffix!r}; use .mp4, .gif or .png")

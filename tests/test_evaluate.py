@@ -195,3 +195,23 @@ def test_cli_evaluate_rejects_a_bad_genome_in_one_line(capsys):
     assert main(["evaluate", "--genome", "1,2,3"]) == 2
     err = capsys.readouterr().err
     assert "32 alleles" in err and len(err.strip().splitlines()) == 1
+
+
+def test_cli_render_writes_a_video_and_a_contact_sheet(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    iio = pytest.importorskip("imageio.v3")
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    for name in ("gait.mp4", "gait.png"):
+        out = tmp_path / name
+        p = subprocess.run([sys.executable, "-m", "corob.cli", "render", "--genome", str(N54), "--duration", "0.5",
+                            "--width", "160", "--height", "120", "--out", str(out)], env=env, capture_output=True,
+                           text=True, timeout=300)
+        if p.returncode != 0 and "renderer" in p.stderr:
+            pytest.skip(f"no offscreen GL here: {p.stderr.strip()}")
+        assert p.returncode == 0, p.stderr
+        assert out.exists() and out.stat().st_size > 1000
+    sheet = iio.imread(tmp_path / "gait.png")
+    assert sheet.shape[0] == 2 * 120 and sheet.shape[1] == 4 * 160
