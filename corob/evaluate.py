@@ -1,27 +1,14 @@
-"""The embodied evaluation: the CPG (and filter) driving the MuJoCo quadruped (MODEL 2.2-2.4, 4, 5).
+"""The embodied evaluation: schedules, runs and scores of a robot (MODEL 4, 5).
 
-The controller-body loop, once per 0.1 s decision ("frame" j):
+A run (:func:`rollout`) steps a :class:`corob.robot.Robot` through a :class:`Schedule` of
+per-decision I_DC and theta_C, recording the base's pose before every decision and the
+neurons after every CPG step.  Small pure functions turn a run into stage measures and
+fitness terms, so each term can be checked on synthetic stage measurements.
 
-1. observe the base (before the CPG steps, as the reference did): position, heading,
-   height, tilt, and the tilt feedback into neurons A and B (MODEL 2.4);
-2. run the decision's 12 CPG steps (with the filter and its stimulus slice, if any);
-3. turn the change of h(u_A), h(u_B) over the decision into leg and knee targets
-   (MODEL 2.2: ``2 ramp S0(2 amp (old - new)) + zero (+ theta_C for the leg)``, 1 action
-   unit = 90 degrees, no left/right sign flip: the body is mirror-symmetric, MODEL 11.4);
-4. move the joint targets from the previous decision's to the new ones in
-   ``interp_chunks`` equal steps across the decision's physics steps, then check the
-   simulation is sound.
-
-Step 4 is corob's choice: the reference's Unity joints received a new target every 0.1 s.
-Jumping targets (up to 0.9 rad at the knee) drive a stiff servo into impacts that flipped
-a prototype body; ramping them over the decision is what a servo's trajectory generator
-does and kept every tested paper genome upright (see ``tests/test_evaluate.py``).
-
-Timing: the CPG's 12 steps of a decision happen at its start, from the observation at its
-start; the physics then runs ``body.substeps`` steps (20 at the default 5 ms).
-
-Pure functions compute stage measures and fitness terms from a :class:`Rollout`, so each
-fitness term can be checked on synthetic stage measurements.
+* The CPG evaluation (MODEL 4): burn-in at I_DC 1, three 10 s stages (I_DC 1 -> 0.5, 0.5,
+  0.5 -> 1; theta_C -A then +A), F1..F4 as coded, median over repeats with seeds.
+* The filter evaluation (MODEL 5): 40 s at I_DC 0.5 with impulses every round(ratio T0)
+  steps; H, T_out from the neurons, Q with the delivered period (MODEL 11, do differently 7).
 """
 
 from __future__ import annotations
@@ -29,14 +16,12 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
-import mujoco
 import numpy as np
-from numba import njit
 
 from corob import analysis, units
-from corob.body import Body, standing_pose
-from corob.cpg import CPG, CPGState, _run
-from corob.genome import CPGGenome, FilterGenome
+from corob.body import Body
+from corob.cpg import CPG
+from corob.robot import BURN_IN_STEPS, RAMP_FRAMES, Robot
 from corob.stimulus import impulse_train, stimulus_period_steps
 
 __all__ = [
@@ -69,14 +54,8 @@ UNSTABLE_FITNESS = (-10.0, -60.0, -10.0, 0.0)
 FILTER_RATIOS = (0.618, 1.0, 1.618)
 FILTER_RATIOS_FINAL = (0.618, 0.786, 1.0, 1.272, 1.618)
 
-#: Frames of one stage of the CPG evaluation, and of the theta_C and amplitude ramps (MODEL 4).
+#: Frames of one stage of the CPG evaluation (MODEL 4); theta_C ramps over RAMP_FRAMES.
 STAGE_FRAMES = 100
-RAMP_FRAMES = 20
-#: Burn-in CPG steps before the first frame (MODEL 1.4).
-BURN_IN_STEPS = 1000
-#: Signs of the tilt feedback per limb, CPG order (MODEL 2.4): R +1 on the left, F +1 on the hind limbs.
-_R = np.array([1.0, -1.0, 1.0, -1.0])
-_F = np.array([1.0, 1.0, -1.0, -1.0])
 
 
 # --------------------------------------------------------------------------------------
@@ -156,49 +135,10 @@ class Rollout:
     unstable: str | None = None
 
 
-@njit(cache=True, error_model="numpy")
-def _decide(xmat, gains, u, v, cp, fu, fv, lp, fp, has_filter, idc, stim, fb, tr_u, tr_out, old_h, amp, zero,
-            ramp, theta_c, out_rad):
-    """One decision's controller work: tilt feedback, 12 CPG steps, leg and knee targets.
-
-    ``xmat`` (9,) the base's rotation; ``gains`` (2, 8) side- and front-tilt gains per
-    feedback row (4 * neuron + limb); ``old_h`` (8,) h(u_A), h(u_B) at the previous decision's
-    end, updated in place; ``amp``/``zero`` (2,) leg and knee amplitude and zero angle;
-    ``out_rad`` (8,) receives leg targets then knee targets, rad.  Returns (side, front tilt).
-    """
-    # Body z axis = column 2, x axis = column 0 of the row-major rotation (MODEL 2.4 in MuJoCo's frame).
-    top_x, top_y = xmat[2], xmat[5]
-    front_x, front_y, front_z = xmat[0], xmat[3], xmat[6]
-    side = top_x * front_y - top_y * front_x
-    front = front_z
-    steps = idc.shape[0]
-    for n in range(steps):
-        for r in range(8):
-            fb[n, r, 0] = gains[0, r] * side + gains[1, r] * front
-    _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, True, idc, stim, fb, True, tr_u, tr_out, True)
-    for i in range(4):
-        for k in range(2):
-            h = u[3 * i + k, 0]
-            h = h * (h > 0.0)
-            delta = old_h[4 * k + i] - h
-            old_h[4 * k + i] = h
-            x = 2.0 * amp[k] * delta
-            s0 = 1.0 / (1.0 + math.exp(-x)) - 0.5
-            cmd = 2.0 * ramp * s0 + zero[k] + (theta_c if k == 0 else 0.0)
-            out_rad[4 * k + i] = cmd * (math.pi / 2.0)
-    return side, front
-
-
-def _sound(d, bid: int, norm: float) -> bool:
-    """A cheap per-frame test: finite velocities and the base between the floor and 2 m."""
-    z = d.xpos[bid, 2]
-    return bool(math.isfinite(d.qvel.sum()) and 0.0 < z < 2.0)
-
-
 def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, stimulus=None,
             filter_seed: int | None = None, interp_chunks: int = 4, observer=None,
             observe_every: int | None = None, detail: bool = False) -> Rollout:
-    """Run the controller-body loop for ``schedule.frames`` decisions.
+    """Run the controller-body loop (:class:`corob.robot.Robot`) for ``schedule.frames`` decisions.
 
     ``genome``: CPG genome or alleles; ``filter``: filter genome, alleles or None; ``stimulus``:
     per-CPG-step impulse train of length >= 12 x frames (needs a filter).  ``seed`` seeds the
@@ -209,44 +149,22 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
     angles and foot contacts every frame (the evaluation does not need them).  Stops early,
     recording the reason, if the simulation goes unstable.
     """
-    cpg = CPG(genome, filter)
-    g = cpg.genome
-    bp = g.body
+    robot = Robot(genome, body, filter, interp_chunks)
     frames = schedule.frames
     spd = units.STEPS_PER_DECISION
     n_steps = frames * spd
     stim = None
     if stimulus is not None:
-        if cpg.filter is None:
+        if not robot.has_filter:
             raise ValueError("a stimulus needs a filter")
         stim = np.asarray(stimulus, dtype=np.float64)
         if stim.ndim != 1 or stim.shape[0] < n_steps:
             raise ValueError(f"stimulus must be a 1-D train of at least {n_steps} steps, got shape {stim.shape}")
         stim = np.ascontiguousarray(stim[:n_steps, None])
-    if interp_chunks < 1 or body.substeps % interp_chunks:
-        raise ValueError(f"interp_chunks must divide the {body.substeps} physics steps of a decision, "
-                         f"got {interp_chunks}")
+    robot.reset(seed, filter_seed, burn_in_i_dc=schedule.burn_in_i_dc, theta_c=float(schedule.theta_c[0]))
 
-    state = cpg.initial_state(seed, filter_seed)
-    st = cpg.stepper(state)
-    st.step(BURN_IN_STEPS, schedule.burn_in_i_dc, coupled=False)
-
-    m, d = body.model, body.data
-    hip0, leg0, knee0 = standing_pose(bp, float(schedule.theta_c[0]))
-    body.reset(hip0, leg0, knee0)
-    hip_ids, leg_ids, knee_ids = body.actuator_ids
-    lk_ids = np.concatenate([leg_ids, knee_ids])
-    ctrl = d.ctrl
+    d = body.data
     bid = body.base_body_id
-
-    gains = np.stack([
-        np.concatenate([bp.q_a_side * _R, bp.q_b_side * _R]),
-        np.concatenate([bp.q_a_front * _F, bp.q_b_front * _F]),
-    ])
-    amp = np.array([bp.leg_amp, bp.knee_amp])
-    zero = np.array([bp.leg_zero, bp.knee_zero])
-    old_h = np.concatenate([np.maximum(st.u[0::3, 0], 0.0), np.maximum(st.u[1::3, 0], 0.0)])
-
     rec_u = np.empty((frames, spd, 12, 1))
     rec_out = np.zeros((frames, spd, 4, 1))
     position = np.zeros((frames + 1, 3))
@@ -256,57 +174,31 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
     targets = np.zeros((frames, 3, 4))
     joints = np.zeros((frames, 3, 4))
     contacts = np.zeros((frames, 4), dtype=bool)
-    idc_buf = np.empty((spd, 1))
-    fb = np.zeros((spd, 8, 1))
-    zero_stim = np.zeros((spd, 1))
-    new = np.empty(8)
-    prev = ctrl[lk_ids].copy()
-    chunk = body.substeps // interp_chunks
-    observe_every = observe_every or body.substeps
-    frac = np.arange(1, interp_chunks + 1) / interp_chunks
     unstable = None
     done = 0
-    sub_count = 0
     for j in range(frames):
         xmat = d.xmat[bid]
         position[j] = d.xpos[bid]
         heading[j] = math.atan2(xmat[3], xmat[0])
         height[j] = d.xpos[bid, 2]
-        ramp = j / RAMP_FRAMES if j < RAMP_FRAMES else 1.0
-        idc_buf.fill(schedule.i_dc[j])
-        s = stim[j * spd:(j + 1) * spd] if stim is not None else zero_stim
-        side, front = _decide(xmat, gains, st.u, st.v, st.cp, st.fu, st.fv, st.lp, st.fp, st.has_filter, idc_buf,
-                              s, fb, rec_u[j], rec_out[j], old_h, amp, zero, ramp, float(schedule.theta_c[j]), new)
-        tilt[j] = math.hypot(side, front)
-        targets[j, 0] = hip0
-        targets[j, 1] = new[:4]
-        targets[j, 2] = new[4:]
-        step_delta = new - prev
-        for c in range(interp_chunks):
-            ctrl[lk_ids] = prev + frac[c] * step_delta
-            if observer is None:
-                mujoco.mj_step(m, d, nstep=chunk)
-            else:
-                for _ in range(chunk):
-                    mujoco.mj_step(m, d)
-                    sub_count += 1
-                    if sub_count % observe_every == 0:
-                        observer(body, j)
-        prev = new.copy()
+        s = None if stim is None else stim[j * spd:(j + 1) * spd]
+        tilt[j] = robot.frame(schedule.i_dc[j], schedule.theta_c[j], s, tr_u=rec_u[j], tr_out=rec_out[j],
+                              observer=observer, observe_every=observe_every)
+        targets[j] = robot.targets_rad
         if detail:
             joints[j] = body.joint_angles()
             contacts[j] = body.foot_contacts()
         done = j + 1
         # The full check reads MuJoCo's warning counters, which persist, so once a second is
         # enough for them; NaN and a thrown base are caught every frame by the cheap test.
-        if j % 10 == 9 or j == frames - 1 or not _sound(d, bid, body.height_norm_m):
+        if j % 10 == 9 or j == frames - 1 or not robot.sound():
             unstable = body.instability()
             if unstable is not None:
                 break
     position[done] = d.xpos[bid]
     heading[done] = math.atan2(d.xmat[bid, 3], d.xmat[bid, 0])
     u_trace = rec_u[:done].reshape(done * spd, 4, 3)
-    f_out = rec_out[:done].reshape(done * spd, 4) if cpg.filter is not None else None
+    f_out = rec_out[:done].reshape(done * spd, 4) if robot.has_filter else None
     return Rollout(position=position[:done + 1], heading_rad=heading[:done + 1], height_m=height[:done],
                    tilt=tilt[:done], u=u_trace, filter_out=f_out, targets_rad=targets[:done],
                    joints_rad=joints[:done], contacts=contacts[:done], frames=done,
