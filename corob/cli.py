@@ -286,6 +286,39 @@ def _cmd_select(args) -> int:
     return 0
 
 
+def _cmd_presets(args) -> int:
+    from corob import presets
+
+    if args.build_paper:
+        out = presets.search_path()[0] / "paper" if presets.search_path() else None
+        if out is None:
+            raise UsageError("no presets/ folder found; set COROB_PRESETS to one")
+        written = presets.build_paper_presets(out, seed=args.seed, repeats=args.repeats)
+        print(f"wrote {len(written)} presets to {out}")
+        return 0
+    names = presets.available()
+    if not names:
+        print("no presets found (search path: $COROB_PRESETS, presets/ beside corob)")
+        return 0
+    default = presets.default_name()
+    rows = [presets.load(n) for n in names]
+    if args.json:
+        for p in rows:
+            print(json.dumps({**p.to_json(), "default": p.name == default}))
+        return 0
+    print(f"{'':2}{'name':10} {'body':6} {'T0 s':>6} {'gait':6} {'F1..F4':>31} {'mean Q':>7} {'min H':>6}  filter")
+    for p in rows:
+        fs = p.filter_scores or {}
+        f = " ".join(f"{x:7.2f}" for x in p.fitness) if p.fitness else " " * 31
+        mq = f"{fs['mean_Q']:7.3f}" if fs.get("mean_Q") is not None else "      -"
+        mh = f"{min(fs['H']):6.2f}" if fs.get("H") else "     -"
+        t0 = f"{p.t0_s:6.3f}" if p.t0_s else "     -"
+        print(f"{'*' if p.name == default else ' '} {p.name:10} {p.body:6} {t0} {p.gait or '-':6} {f} {mq} {mh}  "
+              f"{'yes' if p.filter else 'none'}")
+    print("\n* the default preset of corob play")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="corob", description="A quadruped robot that falls into step with a rhythm.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -385,6 +418,13 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--json", action="store_true")
     se.set_defaults(func=_cmd_select)
 
+    pr = sub.add_parser("presets", help="list the champion presets with their key figures")
+    pr.add_argument("--json", action="store_true")
+    pr.add_argument("--build-paper", action="store_true", help="(re)build presets/paper from the paper's data")
+    pr.add_argument("--seed", type=int, default=111)
+    pr.add_argument("--repeats", type=int, default=5)
+    pr.set_defaults(func=_cmd_presets)
+
     d = sub.add_parser("demo", help="the embedded default job: the paper's champions, analysed")
     d.set_defaults(func=_cmd_champions, body=None, i_dc=0.5, seed=111, json=False)
     return p
@@ -392,11 +432,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    return dispatch(parser.parse_args(argv))
+
+
+def dispatch(args, extra_errors=()) -> int:
+    """Run a parsed command; user errors become one line on stderr and exit status 2."""
     try:
         return args.func(args)
-    except (GenomeError, UsageError, ValueError, FileNotFoundError, RuntimeError) as e:
-        # EvolutionError and GenomeError are ValueErrors too.
+    except (GenomeError, UsageError, ValueError, FileNotFoundError, RuntimeError, *extra_errors) as e:
+        # EvolutionError, GenomeError and PresetError are ValueErrors too.
         print(f"corob {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

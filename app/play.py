@@ -1,0 +1,224 @@
+"""``corob play``: a champion, an input, the robot in a window (or headless), everything in Rerun.
+
+Inputs (``--input``): ``keyboard`` (space bar in the viewer, or in the terminal), ``mic``
+(``mic:DEVICE`` for a given one), an audio file path, or ``metronome[:BPM[:PATTERN]]``
+(``metronome`` alone plays at the preset's natural period / 0.8, see ``app.metronome``).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+__all__ = ["add_parser", "run"]
+
+DEFAULT_RRD = "corob-play.rrd"
+#: The default metronome: beats at 1.25 x the robot's natural period (the paper's Fig 6 slower case).
+DEFAULT_RATIO = 1.25
+
+
+class PlayError(Exception):
+    """A user error of ``corob play``: one line, exit status 2."""
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("play", help="tap or play a rhythm and watch the robot fall into step")
+    p.add_argument("--preset", default=None, help="a preset name (see `corob presets`); default: the default preset")
+    p.add_argument("--genome", help="a CPG genome instead of a preset (32 alleles)")
+    p.add_argument("--filter", help="its filter genome (62 alleles)")
+    p.add_argument("--body", default=None, help="normal or short (default: the preset's)")
+    p.add_argument("--input", default="metronome",
+                   help="keyboard | mic[:DEVICE] | FILE | metronome[:BPM[:PATTERN]] (default: metronome)")
+    p.add_argument("--headless", action="store_true", help="no window, no sound: write the .rrd (auto without a display)")
+    p.add_argument("--realtime", action="store_true", help="with --headless: pace to the wall clock")
+    p.add_argument("--duration", type=float, default=None, help="seconds (default: 20 headless, endless in a window)")
+    p.add_argument("--rrd", default=None, help=f"record to this .rrd file (headless default: {DEFAULT_RRD})")
+    p.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
+    p.add_argument("--stim-window", default=None, metavar="ON:OFF",
+                   help="stimulus only between these times in s (e.g. 8:16, as the paper's Fig 6)")
+    p.add_argument("--i-dc", type=float, default=0.5)
+    p.add_argument("--theta-c", type=float, default=0.0)
+    p.add_argument("--seed", type=int, default=111)
+    p.set_defaults(func=run)
+
+
+def _robot_spec(args):
+    from corob import presets
+    from corob.genome import CPGGenome, FilterGenome, parse_alleles
+
+    if args.genome:
+        cpg = CPGGenome.from_alleles(parse_alleles(args.genome))
+        filt = FilterGenome.from_alleles(parse_alleles(args.filter)) if args.filter else None
+        return [("custom", cpg, filt, args.body or "normal", None)]
+    names = presets.available()
+    first = args.preset or presets.default_name()
+    try:
+        p = presets.load(first)
+    except presets.PresetError as e:
+        raise PlayError(str(e)) from None
+    # "Next preset" cycles through the presets of the same body: the window's model is fixed.
+    order = [p] + [q for q in (presets.load(n) for n in names if n != p.name) if q.body == p.body]
+    return [(q.name, q.cpg, q.filter, args.body or q.body, q.t0_s) for q in order]
+
+
+def _source(text: str, t0_s: float | None, seed: int, *, headless: bool):
+    """The onset source named by ``--input``."""
+    if text == "keyboard":
+        from app.keyboard import TapSource
+
+        return TapSource()
+    if text == "mic" or text.startswith("mic:"):
+        from app.audio import AudioInputError, MicrophoneSource
+
+        dev = text.split(":", 1)[1] if ":" in text else None
+        try:
+            return MicrophoneSource(device=int(dev) if dev and dev.isdigit() else dev)
+        except AudioInputError as e:
+            raise PlayError(str(e)) from None
+    if text == "metronome" or text.startswith("metronome:"):
+        from app.metronome import Metronome, parse_metronome
+
+        if text in ("metronome", "metronome:auto"):
+            if not t0_s:
+                raise PlayError("metronome without a tempo needs the robot's natural period; give metronome:BPM")
+            text = f"metronome:{60.0 / (DEFAULT_RATIO * t0_s):.2f}"
+        try:
+            spec = parse_metronome(text)
+        except ValueError as e:
+            raise PlayError(str(e)) from None
+        return Metronome(spec, seed=seed, audible=not headless)
+    from app.audio import AudioFileError, FileSource
+
+    path = Path(text)
+    if not path.exists():
+        raise PlayError(f"--input {text!r}: no such file; valid inputs: keyboard, mic[:DEVICE], FILE, "
+                        "metronome[:BPM[:PATTERN]]")
+    try:
+        return FileSource(path, play=not headless)
+    except AudioFileError as e:
+        raise PlayError(str(e)) from None
+
+
+class _Windowed:
+    """Only the stimulus inside [on, off) s passes (the Fig 6 protocol)."""
+
+    def __init__(self, source, on: float, off: float):
+        self.source, self.on, self.off = source, on, off
+        self.name = f"{source.name} from {on:g} s to {off:g} s"
+        self.period_hint_s = getattr(source, "period_hint_s", None)
+        self.latency_s = getattr(source, "latency_s", 0.0)
+
+    def _keep(self, times):
+        import numpy as np
+
+        t = np.asarray(times, dtype=float)
+        return t[(t >= self.on) & (t < self.off)]
+
+    def start(self, t0):
+        self.source.start(t0)
+
+    def poll(self):
+        return list(self._keep(self.source.poll()))
+
+    def stop(self):
+        self.source.stop()
+
+    def offline(self, duration_s):
+        return self._keep(self.source.offline(duration_s))
+
+
+def run(args) -> int:
+    from corob.body import Body
+    from corob.robot import Robot
+
+    from app.rerun_log import RerunLogger
+    from app.session import Controls, Session
+    from app.viewer import Viewer, display_available
+
+    headless = args.headless
+    if not headless and not display_available():
+        print("corob play: no display found; running headless (use --headless to say so, or run under xvfb-run)",
+              file=sys.stderr)
+        headless = True
+    if args.realtime and not headless:
+        raise PlayError("--realtime is for --headless runs; the window always runs in real time")
+    specs = _robot_spec(args)
+    name, cpg, filt, body_name, t0 = specs[0]
+    if filt is None:
+        print(f"corob play: {name} has no filter; the robot walks but cannot hear the rhythm", file=sys.stderr)
+    try:
+        body = Body(body_name)
+    except ValueError as e:
+        raise PlayError(str(e)) from None
+    robot = Robot(cpg, body, filt)
+    source = _source(args.input, t0, args.seed, headless=headless)
+    if args.stim_window:
+        try:
+            on, off = (float(x) for x in args.stim_window.split(":"))
+        except ValueError:
+            raise PlayError(f"--stim-window must be ON:OFF seconds, e.g. 8:16, got {args.stim_window!r}") from None
+        source = _Windowed(source, on, off)
+    if headless and args.input == "keyboard" and not args.realtime:
+        raise PlayError("keyboard input needs a window, or --headless --realtime with taps in this terminal")
+    duration = args.duration if args.duration is not None else (20.0 if headless else None)
+    rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn else None)
+    sinks = []
+    logger = None
+    if rrd or args.spawn:
+        logger = RerunLogger(body, rrd=rrd, spawn=args.spawn, name=name)
+        sinks.append(logger)
+    controls = Controls(i_dc=args.i_dc, theta_c=args.theta_c)
+    viewer = None
+    terminal = None
+    session = Session(robot, source, sinks=sinks, realtime=True if not headless else args.realtime,
+                      duration_s=duration, controls=controls, seed=args.seed)
+    tap = getattr(source, "tap", None)
+    cycle = {"i": 0}
+
+    def next_robot():
+        cycle["i"] = (cycle["i"] + 1) % len(specs)
+        n, c, f, _, _ = specs[cycle["i"]]
+        return Robot(c, body, f), n
+
+    session.next_robot = next_robot
+
+    def on_key(key):
+        msg = controls.apply(key)
+        if msg:
+            session.event(msg)
+
+    if not headless:
+        viewer = Viewer(body, on_tap=tap, on_key=on_key,
+                        title_lines=[f"corob: {name} ({body_name})", f"input: {source.name}"])
+        sinks.append(viewer)
+        session.lock = viewer.lock
+        session.stop_when = lambda: not viewer.running
+    elif args.realtime and args.input == "keyboard":
+        from app.keyboard import TerminalTaps
+
+        terminal = TerminalTaps(on_tap=tap, on_key=on_key)
+        terminal.start()
+    print(f"corob play: {name} on the {body_name} body, input {source.name}"
+          + (f", recording {rrd}" if rrd else ""), file=sys.stderr)
+    try:
+        session.run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if terminal is not None:
+            terminal.stop()
+        if logger is not None:
+            logger.close()
+        if viewer is not None:
+            viewer.close()
+    ct = sorted(session.compute_times)
+    if ct:
+        import numpy as np
+
+        print(f"corob play: {session.frame / 10:.1f} s simulated; compute per 0.1 s frame median "
+              f"{np.median(ct) * 1000:.2f} ms, 99th percentile {np.percentile(ct, 99) * 1000:.2f} ms; "
+              f"{session.queue.total} onsets ({session.queue.late} late); last scores "
+              f"{ {k: (round(v, 3) if isinstance(v, float) else v) for k, v in session.scores.items()} }",
+              file=sys.stderr)
+    return 0

@@ -1,0 +1,195 @@
+"""The one module that owns Rerun: entity paths, timelines, the blueprint, the static robot.
+
+Entity paths (timeline ``sim_time``, seconds of session time; ``frame``, the decision index):
+
+* ``world/robot/<body>``: the pose of each MuJoCo body per decision; its geoms (boxes,
+  capsules, spheres) are logged once, static, as children; ``world/floor`` static.
+* ``joints/target/<joint>``, ``joints/angle/<joint>``: the 12 targets and angles (rad), joint
+  names ``<limb>_<HAA|HFE|KFE>``.
+* ``neurons/cpg/<limb>_<A|B|IN>`` (12) and ``neurons/filter/<j>`` (6): neuron states u, at every
+  CPG step (8.33 ms) for the CPG, per decision for the filter.
+* ``stimulus/impulse`` (0/1) and ``stimulus/filtered`` (I_f), at every CPG step.
+* ``contacts/<limb>`` (0/1) per decision.
+* ``sync/wavelet``, ``sync/plv``, ``sync/nm_index``, ``sync/gait_period_s``,
+  ``sync/stim_period_s``: the scores, each time they are computed; ``sync/nm`` text.
+* ``status/compute_ms``, ``status/behind_ms`` per decision; ``log`` a text log of events.
+
+Pinned rerun-sdk (``pyproject.toml``): .rrd files open only in neighbouring viewer versions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from corob import units
+from corob.body import LIMBS
+
+__all__ = ["RerunLogger", "ENTITY_PATHS", "blueprint"]
+
+_JOINTS = [f"{limb}_{j}" for j in ("HAA", "HFE", "KFE") for limb in LIMBS]  # rows hip, leg, knee
+_NEURONS = [f"{limb}_{n}" for limb in LIMBS for n in ("A", "B", "IN")]
+_SYNC = ("wavelet", "plv", "nm_index", "gait_period_s", "stim_period_s")
+
+#: Every time-series entity path the logger writes (the tests read them back).
+ENTITY_PATHS = (
+    [f"joints/target/{j}" for j in _JOINTS]
+    + [f"joints/angle/{j}" for j in _JOINTS]
+    + [f"neurons/cpg/{n}" for n in _NEURONS]
+    + ["stimulus/impulse", "stimulus/filtered"]
+    + [f"contacts/{limb}" for limb in LIMBS]
+    + [f"sync/{s}" for s in _SYNC]
+    + ["status/compute_ms", "status/behind_ms"]
+)
+
+
+def _rr():
+    try:
+        import rerun as rr
+    except ImportError:
+        raise RuntimeError("Rerun logging needs rerun-sdk: pip install 'corob[app]'") from None
+    return rr
+
+
+def blueprint():
+    """The layout for watching: the robot large on the left, stimulus and sync, neurons, joints on the right."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(origin="world", name="robot"),
+                rrb.TextLogView(origin="log", name="events"),
+                row_shares=[4, 1],
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="stimulus", name="stimulus (impulses, filtered I_f)"),
+                rrb.TimeSeriesView(origin="sync", name="sync: wavelet, PLV, n:m index, periods (s)"),
+                rrb.TimeSeriesView(origin="neurons/cpg", name="CPG neurons u"),
+                rrb.TimeSeriesView(origin="joints", name="joint targets and angles (rad)"),
+                rrb.TimeSeriesView(origin="contacts", name="foot contacts"),
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="collapsed"),
+    )
+
+
+class RerunLogger:
+    """Log a session to an .rrd file (``rrd``), a spawned viewer (``spawn``), or both.
+
+    A session sink: :meth:`frame` per decision, :meth:`event` for text.  ``close()`` flushes.
+    """
+
+    def __init__(self, body, *, rrd=None, spawn: bool = False, name: str = "corob", recording_id: str | None = None):
+        rr = _rr()
+        self.rr = rr
+        self.rec = rr.RecordingStream("corob", recording_id=recording_id)
+        if rrd is None and not spawn:
+            raise ValueError("RerunLogger needs rrd=PATH or spawn=True")
+        if spawn:
+            self.rec.spawn()
+        if rrd is not None:
+            if spawn:
+                # Tee to the file too: a second sink on the same stream.
+                self.rec.set_sinks(rr.GrpcSink(), rr.FileSink(str(rrd)))
+            else:
+                self.rec.save(str(rrd))
+        self.rec.send_blueprint(blueprint())
+        self.rec.log("log", rr.TextLog(f"session {name} started"), static=False)
+        self._static(body)
+        self._t_step = None
+
+    # -- static ---------------------------------------------------------------------------
+    def _static(self, body) -> None:
+        import mujoco
+
+        rr, rec = self.rr, self.rec
+        m = body.model
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        rec.log("world/floor", rr.Boxes3D(half_sizes=[[3.0, 3.0, 0.001]], centers=[[0, 0, -0.001]],
+                                          colors=[[40, 60, 80]], fill_mode="solid"), static=True)
+        self._bodies = []
+        for b in range(1, m.nbody):
+            name = m.body(b).name
+            self._bodies.append((b, f"world/robot/{name}"))
+        for g in range(m.ngeom):
+            b = int(m.geom_bodyid[g])
+            if b == 0:
+                continue
+            path = f"world/robot/{m.body(b).name}/{m.geom(g).name or f'geom{g}'}"
+            t = int(m.geom_type[g])
+            size = m.geom_size[g]
+            pos = m.geom_pos[g]
+            q = m.geom_quat[g]  # w, x, y, z
+            xyzw = [q[1], q[2], q[3], q[0]]
+            rgba = (np.clip(m.geom_rgba[g], 0, 1) * 255).astype(np.uint8)
+            if m.geom_matid[g] >= 0:
+                rgba = (np.clip(m.mat_rgba[m.geom_matid[g]], 0, 1) * 255).astype(np.uint8)
+            if t == mujoco.mjtGeom.mjGEOM_BOX:
+                arch = rr.Boxes3D(half_sizes=[size], centers=[pos], quaternions=[xyzw], colors=[rgba],
+                                  fill_mode="solid")
+            elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                # Rerun's capsule runs from its translation along +z for `length`; MuJoCo's is centred.
+                rot = np.empty(9)
+                mujoco.mju_quat2Mat(rot, q)
+                start = pos - rot.reshape(3, 3)[:, 2] * size[1]
+                arch = rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[start],
+                                     quaternions=[xyzw], colors=[rgba])
+            elif t == mujoco.mjtGeom.mjGEOM_SPHERE:
+                arch = rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], centers=[pos], colors=[rgba], fill_mode="solid")
+            else:
+                continue
+            rec.log(path, arch, static=True)
+        for series, names in (("joints/target", _JOINTS), ("joints/angle", _JOINTS), ("neurons/cpg", _NEURONS)):
+            for n in names:
+                rec.log(f"{series}/{n}", rr.SeriesLines(names=n), static=True)
+        for i in range(6):
+            rec.log(f"neurons/filter/{i}", rr.SeriesLines(names=f"filter {i}"), static=True)
+        rec.log("stimulus/impulse", rr.SeriesPoints(names="impulse", markers="circle"), static=True)
+        rec.log("stimulus/filtered", rr.SeriesLines(names="I_f"), static=True)
+
+    # -- per decision ---------------------------------------------------------------------
+    def frame(self, rec_, scores: dict, body) -> None:
+        rr, rec = self.rr, self.rec
+        spd = units.STEPS_PER_DECISION
+        t_end = rec_.t_s + units.DECISION_S
+        rec.set_time("frame", sequence=rec_.frame)
+        rec.set_time("sim_time", duration=t_end)
+        d = body.data
+        for b, path in self._bodies:
+            q = d.xquat[b]
+            rec.log(path, rr.Transform3D(translation=d.xpos[b], quaternion=[q[1], q[2], q[3], q[0]]))
+        for k, n in enumerate(_JOINTS):
+            row, limb = divmod(k, 4)
+            rec.log(f"joints/target/{n}", rr.Scalars(float(rec_.targets_rad[row, limb])))
+            rec.log(f"joints/angle/{n}", rr.Scalars(float(rec_.joints_rad[row, limb])))
+        for i, limb in enumerate(LIMBS):
+            rec.log(f"contacts/{limb}", rr.Scalars(float(rec_.contacts[i])))
+        if rec_.filter_u is not None:
+            for i in range(6):
+                rec.log(f"neurons/filter/{i}", rr.Scalars(float(rec_.filter_u[i])))
+        rec.log("status/compute_ms", rr.Scalars(rec_.compute_s * 1000))
+        rec.log("status/behind_ms", rr.Scalars(rec_.behind_s * 1000))
+        if scores and rec_.frame % 5 == 4:
+            for k in _SYNC:
+                v = scores.get("sync" if k == "wavelet" else k, 0.0)
+                rec.log(f"sync/{k}", rr.Scalars(float(v)))
+            if scores.get("nm"):
+                rec.log("sync/nm", rr.TextLog(f"n:m {scores['nm']} (index {scores['nm_index']:.2f})"))
+        # Per CPG step: columns, one call per entity for the decision's 12 steps.
+        times = rr.TimeColumn("sim_time", duration=rec_.t_s + units.STEP_S * np.arange(1, spd + 1))
+        u = rec_.u.reshape(spd, 12)
+        for k, n in enumerate(_NEURONS):
+            rec.send_columns(f"neurons/cpg/{n}", indexes=[times], columns=rr.Scalars.columns(scalars=u[:, k]))
+        rec.send_columns("stimulus/impulse", indexes=[times], columns=rr.Scalars.columns(scalars=rec_.stim))
+        rec.send_columns("stimulus/filtered", indexes=[times], columns=rr.Scalars.columns(scalars=rec_.lowpass))
+
+    def event(self, text: str, level: str = "INFO") -> None:
+        self.rec.log("log", self.rr.TextLog(text, level=level))
+
+    def close(self) -> None:
+        self.rec.flush()
+        try:
+            self.rec.disconnect()
+        except Exception:  # pragma: no cover - best effort on an already closed sink
+            pass

@@ -1,0 +1,380 @@
+"""The real-time session: onsets in, impulses at their CPG steps, the robot stepped on time.
+
+Time: one session clock, seconds since ``t0`` (a ``time.perf_counter()`` value).  Decision j
+simulates [0.1 j, 0.1 (j + 1)) and its 12 CPG steps cover 8.33 ms each.  Every onset,
+timestamped where it was measured, becomes an impulse at the CPG step it falls in.
+
+Pacing: to place an onset at its own step, decision j is computed once every onset before
+its end can have arrived, i.e. at wall time ``t0 + 0.1 (j + 1) + source latency``.  The
+robot shown therefore trails reality by one decision plus the detector's latency (about
+0.1-0.15 s); an onset that still arrives after its step was computed is applied at the next
+step and counted as late.  When compute falls behind the wall clock by more than
+``behind_warn_s``, the session says so (window text, Rerun log) and, past ``resync_s``,
+re-anchors the clock instead of drifting silently.  The timing decisions are the pure
+function :func:`pace`.
+
+Headless runs without ``realtime`` take all onsets up front (``source.offline``) and run as
+fast as the machine allows.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from corob import analysis, units
+from corob.robot import Robot
+
+__all__ = ["Controls", "pace", "Pacing", "ImpulseQueue", "SyncTracker", "Session", "FrameRecord"]
+
+
+@dataclass
+class Controls:
+    """The live controls (keys in the viewer or terminal).  theta_C in action units."""
+
+    i_dc: float = 0.5
+    theta_c: float = 0.0
+    stimulus_on: bool = True
+    paused: bool = False
+    i_dc_step: float = 0.05
+    theta_c_step: float = 0.01
+    reset_requested: bool = False
+    next_preset_requested: bool = False
+
+    def apply(self, key: str) -> str | None:
+        """Apply a control key ('up', 'down', 'left', 'right', 'r', 'p', 's', 'n'); returns what changed."""
+        if key == "up":
+            self.i_dc = round(min(1.5, self.i_dc + self.i_dc_step), 6)
+            return f"I_DC {self.i_dc:.2f}"
+        if key == "down":
+            self.i_dc = round(max(0.0, self.i_dc - self.i_dc_step), 6)
+            return f"I_DC {self.i_dc:.2f}"
+        if key == "right":
+            self.theta_c = round(min(0.2, self.theta_c + self.theta_c_step), 6)
+            return f"theta_C {self.theta_c:+.3f}"
+        if key == "left":
+            self.theta_c = round(max(-0.2, self.theta_c - self.theta_c_step), 6)
+            return f"theta_C {self.theta_c:+.3f}"
+        if key == "p":
+            self.paused = not self.paused
+            return "paused" if self.paused else "running"
+        if key == "s":
+            self.stimulus_on = not self.stimulus_on
+            return "stimulus on" if self.stimulus_on else "stimulus off"
+        if key == "r":
+            self.reset_requested = True
+            return "reset"
+        if key == "n":
+            self.next_preset_requested = True
+            return "next preset"
+        return None
+
+
+@dataclass(frozen=True)
+class Pacing:
+    """What :func:`pace` decides for one decision."""
+
+    sleep_s: float  #: wait this long before computing the decision (0: compute now)
+    behind_s: float  #: how far compute is behind the wall clock (0 when on time)
+    resync: bool  #: re-anchor the clock (behind by more than the resync limit)
+
+
+def pace(frame: int, t0: float, now: float, *, decision_s: float = units.DECISION_S, latency_s: float = 0.0,
+         resync_s: float = 0.5) -> Pacing:
+    """When to compute decision ``frame`` of a session started at ``t0``, given the wall time ``now``.
+
+    Its deadline is ``t0 + decision_s (frame + 1) + latency_s``: the end of its interval plus
+    the input's latency, so every onset inside it has arrived.  Early: sleep until then.
+    Late: compute at once and report how late; later than ``resync_s``: re-anchor.
+    """
+    due = t0 + decision_s * (frame + 1) + latency_s
+    if now < due:
+        return Pacing(due - now, 0.0, False)
+    behind = now - due
+    return Pacing(0.0, behind, behind > resync_s)
+
+
+class ImpulseQueue:
+    """Onset times (s on the session clock) waiting to become impulses at their CPG steps."""
+
+    def __init__(self):
+        self._pending: list[float] = []
+        self.late = 0
+        self.total = 0
+
+    def push(self, times) -> None:
+        for t in times:
+            if math.isfinite(t):
+                self._pending.append(float(t))
+                self.total += 1
+        self._pending.sort()
+
+    def take(self, frame: int, out: np.ndarray) -> list[float]:
+        """Fill ``out`` (12,) with the impulses of decision ``frame``; returns the onset times used.
+
+        An onset in step k of this decision sets out[k]; one whose step is already past (it
+        arrived late) goes to out[0] and is counted in :attr:`late`.
+        """
+        spd = units.STEPS_PER_DECISION
+        first = frame * spd
+        end_s = units.steps_to_s(first + spd)
+        out[:] = 0.0
+        used = []
+        while self._pending and self._pending[0] < end_s - 1e-12:
+            t = self._pending.pop(0)
+            k = int(math.floor(t / units.STEP_S + 1e-9)) - first
+            if k < 0:
+                self.late += 1
+                k = 0
+            out[min(k, spd - 1)] = 1.0
+            used.append(t)
+        return used
+
+
+class SyncTracker:
+    """Live entrainment scores over a sliding window of the neurons and the onsets.
+
+    Every update: the gait period (true autocorrelation lag), the paper's wavelet sync at the
+    stimulus period (mean over the last second), the PLV of gait events against onsets, and
+    the n:m locking (corob's own measures, :mod:`corob.analysis`).
+    """
+
+    def __init__(self, window_s: float = 8.0):
+        self.window_steps = int(round(window_s / units.STEP_S))
+        self._ring = np.zeros((self.window_steps, 4, 3))
+        self._n = 0  # steps written so far
+        self.onsets: deque = deque()
+        self.t_end = 0.0
+
+    def add(self, u_steps: np.ndarray, onsets, t_end: float) -> None:
+        """Append one decision's u (12, 4, 3) and its onset times; ``t_end`` = the session time at its end."""
+        k = len(u_steps)
+        i = self._n % self.window_steps
+        if i + k <= self.window_steps:
+            self._ring[i:i + k] = u_steps
+        else:
+            cut = self.window_steps - i
+            self._ring[i:] = u_steps[:cut]
+            self._ring[:k - cut] = u_steps[cut:]
+        self._n += k
+        self.onsets.extend(onsets)
+        self.t_end = t_end
+        t_start = t_end - units.steps_to_s(min(self._n, self.window_steps))
+        while self.onsets and self.onsets[0] < t_start:
+            self.onsets.popleft()
+
+    def window(self) -> np.ndarray:
+        """The window's u in time order, shape (n, 4, 3)."""
+        if self._n < self.window_steps:
+            return self._ring[:self._n]
+        return np.roll(self._ring, -(self._n % self.window_steps), axis=0)
+
+    def stimulus_period_s(self, hint: float | None) -> float | None:
+        if hint:
+            return hint
+        if len(self.onsets) < 3:
+            return None
+        d = np.diff(np.asarray(self.onsets))
+        return float(np.median(d)) if d.size else None
+
+    def scores(self, period_hint_s: float | None = None) -> dict:
+        u = self.window()
+        n = len(u)
+        out = {"gait_period_s": 0.0, "sync": 0.0, "plv": 0.0, "nm": "", "nm_index": 0.0, "stim_period_s": 0.0}
+        if n < 240:
+            return out
+        t0 = self.t_end - units.steps_to_s(n)
+        out["gait_period_s"] = units.steps_to_s(analysis.period_steps(u))
+        tin = self.stimulus_period_s(period_hint_s)
+        if tin:
+            out["stim_period_s"] = tin
+            sync = analysis.wavelet_sync(u, tin)
+            out["sync"] = float(np.mean(sync[-int(1.0 / units.STEP_S):]))
+            onsets = np.asarray(self.onsets) - t0
+            if onsets.size >= 2:
+                leg = analysis.limb_signal(u).real
+                events = analysis.event_times(leg[:, 0])
+                period = period_hint_s if period_hint_s else None
+                out["plv"] = float(analysis.phase_locking_value(events, onsets, period))
+                nm = analysis.nm_locking(events, onsets, period_s=period)
+                out["nm"] = f"{nm.n}:{nm.m}" if nm.n else ""
+                out["nm_index"] = float(nm.index)
+        return out
+
+
+@dataclass
+class FrameRecord:
+    """One decision as the session logs it."""
+
+    frame: int
+    t_s: float  #: session time at the decision's start
+    stim: np.ndarray  #: (12,) impulses
+    lowpass: np.ndarray  #: (12,) I_f after each step (0 without a filter)
+    u: np.ndarray  #: (12, 4, 3) CPG states after each step
+    filter_u: np.ndarray | None  #: (6,) filter neurons at the end
+    targets_rad: np.ndarray  #: (3, 4)
+    joints_rad: np.ndarray  #: (3, 4)
+    contacts: np.ndarray  #: (4,) bool
+    compute_s: float
+    behind_s: float
+    controls: dict = field(default_factory=dict)
+
+
+class Session:
+    """Run a :class:`~corob.robot.Robot` against an onset source, in real time or as fast as possible.
+
+    ``source``: an ``app.onsets.OnsetSource`` or None; ``sinks``: objects with
+    ``frame(record, scores, body)`` and ``event(text, level)`` (the Rerun logger, the viewer);
+    ``realtime``: pace to the wall clock; ``duration_s``: stop after that much session time
+    (None: until ``stop()``).
+    """
+
+    def __init__(self, robot: Robot, source=None, *, sinks=(), realtime: bool = False, duration_s: float | None = 20.0,
+                 controls: Controls | None = None, seed: int = 111, behind_warn_s: float = 0.05,
+                 resync_s: float = 0.5, score_every: int = 5, lock=None, stop_when=None, next_robot=None):
+        self.robot = robot
+        self.source = source
+        self.sinks = list(sinks)
+        self.realtime = realtime
+        self.duration_s = duration_s
+        self.controls = controls or Controls()
+        self.seed = seed
+        self.behind_warn_s = behind_warn_s
+        self.resync_s = resync_s
+        self.score_every = score_every
+        self.queue = ImpulseQueue()
+        self.tracker = SyncTracker()
+        self.lock = lock  # the viewer's lock, held while MuJoCo's data is touched
+        self.stop_when = stop_when  # e.g. the window was closed
+        self.next_robot = next_robot  # () -> (Robot, name) for the "next preset" key
+        self.frame = 0
+        self.scores: dict = {}
+        self.compute_times: list[float] = []
+        self._stop = False
+        self._t0 = 0.0
+        self._clock_offset = 0.0
+        self._stim = np.zeros(units.STEPS_PER_DECISION)
+        self._tr_u = np.empty((units.STEPS_PER_DECISION, 12, 1))
+        self._tr_out = np.zeros((units.STEPS_PER_DECISION, 4, 1))
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def event(self, text: str, level: str = "INFO") -> None:
+        for s in self.sinks:
+            s.event(text, level)
+
+    def reset(self) -> None:
+        self.robot.reset(self.seed, burn_in_i_dc=self.controls.i_dc, theta_c=self.controls.theta_c)
+
+    def run(self) -> "Session":
+        """Run until the duration is reached, ``stop()`` is called or a sink asks to stop."""
+        latency = float(getattr(self.source, "latency_s", 0.0) or 0.0)
+        self.reset()
+        self._t0 = time.perf_counter()
+        if self.source is not None:
+            if self.realtime:
+                self.source.start(self._t0)
+            else:
+                self.queue.push(self.source.offline(self.duration_s or 60.0))
+        hint = getattr(self.source, "period_hint_s", None)
+        spd = units.STEPS_PER_DECISION
+        try:
+            while not self._stop and not (self.stop_when is not None and self.stop_when()):
+                t_frame = units.steps_to_s(self.frame * spd)
+                if self.duration_s is not None and t_frame >= self.duration_s - 1e-9:
+                    break
+                behind = 0.0
+                if self.realtime:
+                    p = pace(self.frame, self._t0, time.perf_counter(), latency_s=latency, resync_s=self.resync_s)
+                    if p.sleep_s > 0:
+                        time.sleep(p.sleep_s)
+                    behind = p.behind_s
+                    if p.resync:
+                        self.event(f"compute fell {behind:.2f} s behind real time; clock re-anchored", "WARN")
+                        self._t0 += behind
+                    elif behind > self.behind_warn_s:
+                        self.event(f"behind real time by {behind * 1000:.0f} ms", "WARN")
+                    if self.source is not None:
+                        self.queue.push(self.source.poll())
+                if self.controls.reset_requested:
+                    self.controls.reset_requested = False
+                    self._reset_in_place()
+                if self.controls.next_preset_requested:
+                    self.controls.next_preset_requested = False
+                    if self.next_robot is not None:
+                        self.robot, name = self.next_robot()
+                        self._reset_in_place()
+                        self.event(f"preset {name}")
+                if self.controls.paused:
+                    if self.realtime:
+                        time.sleep(units.DECISION_S)
+                        self._t0 += units.DECISION_S  # the session clock stands still while paused
+                        continue
+                self._decision(t_frame, behind, hint)
+        finally:
+            if self.source is not None and self.realtime:
+                self.source.stop()
+        return self
+
+    def _reset_in_place(self) -> None:
+        if self.lock is not None:
+            with self.lock():
+                self.reset()
+        else:
+            self.reset()
+        self.event("reset")
+
+    def _decision(self, t_frame: float, behind: float, hint) -> None:
+        c0 = time.perf_counter()
+        used = self.queue.take(self.frame, self._stim)
+        if not self.controls.stimulus_on:
+            self._stim[:] = 0.0
+            used = []
+        stim = self._stim if self.robot.has_filter else None
+        if self.lock is not None:
+            with self.lock():
+                self.robot.frame(self.controls.i_dc, self.controls.theta_c, stim, tr_u=self._tr_u,
+                                 tr_out=self._tr_out)
+        else:
+            self.robot.frame(self.controls.i_dc, self.controls.theta_c, stim, tr_u=self._tr_u, tr_out=self._tr_out)
+        body = self.robot.body
+        u = self._tr_u[:, :, 0].reshape(units.STEPS_PER_DECISION, 4, 3).copy()
+        self.tracker.add(u, used, t_frame + units.DECISION_S)
+        if self.frame % self.score_every == self.score_every - 1:
+            self.scores = self.tracker.scores(hint)
+        lowpass = self._lowpass_trace()
+        compute = time.perf_counter() - c0
+        self.compute_times.append(compute)
+        rec = FrameRecord(frame=self.frame, t_s=t_frame, stim=self._stim.copy(), lowpass=lowpass, u=u,
+                          filter_u=None if not self.robot.has_filter else self.robot.filter_u[:, 0].copy(),
+                          targets_rad=self.robot.targets_rad.copy(), joints_rad=body.joint_angles().copy(),
+                          contacts=body.foot_contacts(), compute_s=compute, behind_s=behind,
+                          controls={"i_dc": self.controls.i_dc, "theta_c": self.controls.theta_c,
+                                    "stimulus_on": self.controls.stimulus_on})
+        for s in self.sinks:
+            s.frame(rec, self.scores, body)
+        if not self.robot.sound():
+            reason = body.instability() or "the body left the floor or the state diverged"
+            self.event(f"simulation unstable ({reason}); resetting", "ERROR")
+            self._reset_in_place()
+        self.frame += 1
+
+    def _lowpass_trace(self) -> np.ndarray:
+        """I_f after each of the decision's steps, rebuilt from the impulses (the kernel keeps only the last)."""
+        if not self.robot.has_filter:
+            return np.zeros(units.STEPS_PER_DECISION)
+        f = self.robot.cpg.filter.params.rate * units.DT_CU
+        decay = math.exp(-f)
+        last = self.robot.lowpass
+        # Walk backwards from the last value: I_f[n-1] = (I_f[n] - 100 f s[n]) / decay.
+        out = np.empty(units.STEPS_PER_DECISION)
+        x = last
+        for n in range(units.STEPS_PER_DECISION - 1, -1, -1):
+            out[n] = x
+            x = (x - 100.0 * f * self._stim[n]) / decay
+        return out

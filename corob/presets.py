@@ -1,0 +1,207 @@
+"""Champion presets: a CPG, its filter and their measured properties, one small JSON file each.
+
+A preset file (``presets/NAME.json``, ``presets/paper/NAME.json``) holds::
+
+    {"name": "S3-4", "body": "short", "cpg": [32 alleles], "filter": [62 alleles] or null,
+     "t0_s": natural period at I_DC 0.5, theta_C 0 on corob's body (s),
+     "gait": "trot", "fitness": [F1, F2, F3, F4] (corob's measurement),
+     "filter_scores": {"ratios": [...], "H": [...], "T_out_s": [...], "Q": [...]} or null,
+     "paper": {...the paper's recorded figures...} (paper presets),
+     "provenance": {"source": ..., "command": ..., "seed": ..., "corob_version": ...},
+     "notes": "..."}
+
+Presets are looked up in ``$COROB_PRESETS`` (if set) and in the ``presets/`` folder beside
+the ``corob`` package (a clone of the repository).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from corob.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
+
+__all__ = ["Preset", "PresetError", "search_path", "available", "load", "paper_best_filter", "DEFAULT_NAME"]
+
+#: Marker file content key: the default preset's name is stored in presets/DEFAULT.
+DEFAULT_FILE = "DEFAULT"
+DEFAULT_NAME = "S3-4"
+UPRIGHT_H = 0.75
+
+
+class PresetError(ValueError):
+    """An unknown preset name or a broken preset file."""
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    body: str
+    cpg: CPGGenome
+    filter: FilterGenome | None
+    t0_s: float | None
+    gait: str | None = None
+    fitness: tuple | None = None
+    filter_scores: dict | None = None
+    paper: dict | None = None
+    provenance: dict = field(default_factory=dict)
+    notes: str = ""
+    path: Path | None = None
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "body": self.body, "cpg": list(self.cpg.alleles),
+                "filter": None if self.filter is None else list(self.filter.alleles), "t0_s": self.t0_s,
+                "gait": self.gait, "fitness": None if self.fitness is None else list(self.fitness),
+                "filter_scores": self.filter_scores, "paper": self.paper, "provenance": self.provenance,
+                "notes": self.notes}
+
+    @classmethod
+    def from_json(cls, d: dict, path: Path | None = None) -> "Preset":
+        where = f"{path}: " if path else ""
+        try:
+            cpg = CPGGenome.from_alleles(d["cpg"])
+            filt = None if d.get("filter") is None else FilterGenome.from_alleles(d["filter"])
+            return cls(name=str(d["name"]), body=str(d["body"]), cpg=cpg, filter=filt,
+                       t0_s=None if d.get("t0_s") is None else float(d["t0_s"]), gait=d.get("gait"),
+                       fitness=None if d.get("fitness") is None else tuple(map(float, d["fitness"])),
+                       filter_scores=d.get("filter_scores"), paper=d.get("paper"),
+                       provenance=dict(d.get("provenance") or {}), notes=str(d.get("notes") or ""), path=path)
+        except KeyError as e:
+            raise PresetError(f"{where}preset lacks the field {e.args[0]!r}") from None
+        except (GenomeError, TypeError, ValueError) as e:
+            raise PresetError(f"{where}broken preset: {e}") from None
+
+    def save(self, path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_json(), indent=1) + "\n")
+        return path
+
+
+def search_path() -> list[Path]:
+    dirs = []
+    env = os.environ.get("COROB_PRESETS")
+    if env:
+        dirs.append(Path(env))
+    dirs.append(Path(__file__).resolve().parent.parent / "presets")
+    return [d for d in dirs if d.is_dir()]
+
+
+def _files() -> dict[str, Path]:
+    out: dict[str, Path] = {}
+    for d in search_path():
+        for p in sorted(d.rglob("*.json")):
+            out.setdefault(p.stem, p)
+    return out
+
+
+def available() -> list[str]:
+    """Names of every preset found, in search-path order."""
+    return list(_files())
+
+
+def default_name() -> str:
+    """The default preset (``presets/DEFAULT`` names it), for ``corob play``."""
+    for d in search_path():
+        f = d / DEFAULT_FILE
+        if f.exists():
+            return f.read_text().strip()
+    return DEFAULT_NAME
+
+
+def load(name: str) -> Preset:
+    """The preset called ``name``; a :class:`PresetError` listing the available ones otherwise."""
+    files = _files()
+    p = files.get(name)
+    if p is None:
+        names = ", ".join(files) or "none (no presets/ folder found)"
+        raise PresetError(f"unknown preset {name!r}; available: {names}")
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise PresetError(f"{p}: unreadable preset ({e})") from None
+    return Preset.from_json(doc, p)
+
+
+def paper_best_filter(final3_path) -> tuple[tuple, tuple] | None:
+    """The paper's best filter of one CPG (MODEL 5), from its ``_final3.txt``.
+
+    Rows sorted ascending by the mean of the odd columns; walking from the end, the first row
+    whose even columns (the "heights", mixed by the reference's median-chunk bug, MODEL 10
+    item 5) are all >= 0.75.  Returns (alleles, fitness row), or None when no row qualifies
+    (S3-1).  Its score is the mean of the odd columns.
+    """
+    rows = read_genome_file(final3_path).records
+    rows = sorted(rows, key=lambda r: sum(r.fitness[1::2]) / len(r.fitness[1::2]))  # stable: file order on ties
+    for r in reversed(rows):
+        if all(h >= UPRIGHT_H for h in r.fitness[0::2]):
+            return r.alleles, r.fitness
+    return None
+
+
+def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_repeats: int = 3,
+            ratios=(0.618, 0.786, 1.0, 1.272, 1.618)) -> dict:
+    """corob's own figures of a CPG (and filter) on a body: T0, gait, F1..F4, and H, T_out, Q per ratio."""
+    import numpy as np
+
+    from corob import __version__
+    from corob.body import Body
+    from corob.evaluate import evaluate_cpg, evaluate_filter, natural_period_s
+
+    b = Body(body)
+    t0 = natural_period_s(cpg, b, seed=seed)
+    res = evaluate_cpg(cpg, b, seed=seed, repeats=cpg_repeats)
+    ev = sorted(res.evaluations, key=lambda e: e.fitness[3])[len(res.evaluations) // 2]
+    out = {"t0_s": t0, "gait": ev.gait, "fitness": list(res.fitness), "filter_scores": None,
+           "corob_version": __version__}
+    if filter is not None and t0 > 0:
+        fr = evaluate_filter(cpg, filter, b, t0_s=t0, ratios=ratios, seed=seed, repeats=repeats)
+        per = len(fr.runs) // len(ratios)
+        out["filter_scores"] = {
+            "ratios": list(fr.ratios), "H": list(fr.height), "T_out_s": list(fr.t_out_s), "Q": list(fr.q),
+            "mean_Q": float(np.mean(fr.q)), "sigma0": fr.sigma0, "repeats": repeats,
+            "Q_runs": [[r.q for r in fr.runs[k * per:(k + 1) * per]] for k in range(len(ratios))],
+            "H_runs": [[r.height for r in fr.runs[k * per:(k + 1) * per]] for k in range(len(ratios))],
+        }
+    return out
+
+
+def build_paper_presets(out_dir, *, seed: int = 111, repeats: int = 5, names=None) -> list[Path]:
+    """Write ``presets/paper/NAME.json`` for the paper's 38 champions with their best filters.
+
+    Each holds the paper's recorded figures (header T0, the best filter's final3 row and mean
+    Q, the _final F1..F4) beside corob's own measurement on its MuJoCo body.
+    """
+    import numpy as np
+
+    from corob import __version__, paperdata
+
+    out_dir = Path(out_dir)
+    written = []
+    for c in paperdata.champions():
+        if names and c.name not in names:
+            continue
+        best = paper_best_filter(c.filter_file())
+        recorded = {tuple(r.alleles): r.fitness for r in paperdata.evolution_final(c.body, c.run).records}
+        paper = {"t0_s": c.base_period_s, "fitness": list(recorded[tuple(c.genome.alleles)]),
+                 "brain_file": c.brain_file.name}
+        filt = None
+        notes = ("The paper's champion and its best filter (MODEL 5 rule applied to _final3 as the paper did, "
+                 "although its columns mix H and Q, MODEL 10 item 5).")
+        if best is None:
+            notes = "The paper's champion; no filter of its final3 file keeps every height >= 0.75, so it has none."
+        else:
+            filt = FilterGenome.from_alleles(best[0])
+            paper.update(filter_final3=list(best[1]), filter_mean_q=float(np.mean(best[1][1::2])))
+        m = measure(c.genome, filt, c.body, seed=seed, repeats=repeats)
+        preset = Preset(name=c.name, body=c.body, cpg=c.genome, filter=filt, t0_s=m["t0_s"], gait=m["gait"],
+                        fitness=tuple(m["fitness"]), filter_scores=m["filter_scores"], paper=paper,
+                        provenance={"source": "paper (Szorkovszky, Veenstra, Glette), data MIT: "
+                                              "corob/data/paper/LICENSE",
+                                    "command": f"corob presets --build-paper --seed {seed} --repeats {repeats}",
+                                    "seed": seed, "corob_version": __version__},
+                        notes=notes)
+        written.append(preset.save(out_dir / f"{c.name}.json"))
+    return written
