@@ -1,0 +1,224 @@
+"""Onsets from sound: the :class:`OnsetSource` protocol and a streaming spectral-flux detector.
+
+Every source of rhythm the app knows (taps, a metronome, a microphone, an audio file) hands the
+real-time loop onset times in seconds on ONE session clock: ``time.perf_counter()`` minus the
+session's ``t0``.  The protocol below is that contract; the implementations live in
+``app.metronome``, ``app.audio`` and ``app.keyboard``.
+
+The detector is log-magnitude spectral flux (Dixon 2006, "Onset detection revisited"; Böck,
+Krebs & Schedl 2012, "Evaluating the online capabilities of onset detection methods"):
+
+    X_k = rfft(hann * x[e_k - frame : e_k]) / (sum(hann) / 2),   e_k = (k + 1) * hop
+    Y_k = log(1 + gamma |X_k|)
+    SF_k = mean over bins of max(0, Y_k - Y_{k-1})
+
+A hop k is an onset when SF_k exceeds ``delta + ratio * median(SF over the past median_s)``,
+is the largest value from ``pre_max_s`` before it to ``post_max`` hops after it, and lies at
+least ``refractory_s`` after the previous onset.  The onset time is then refined below the
+hop: within the newest half of frame k, the sample that splits the signal into the largest
+energy ratio (after / before, over windows of about 0.4 ms).  On clicks that lands within a
+fraction of a millisecond of the true start.
+
+Why not a library: aubio's last release is from 2019, it builds only from source and is
+reported broken on newer Pythons; librosa is heavy (numba, scikit-learn, audioread) and its
+``onset_detect`` works on whole signals, not blocks as they arrive; madmom is unmaintained on
+PyPI.  The detector here is ~200 lines of NumPy, streams any block size, and gives exactly
+the same onsets offline (:func:`detect_onsets`) as live.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+__all__ = ["OnsetSource", "SpectralFluxDetector", "detect_onsets", "INPUT_CHOICES"]
+
+#: The ``--input`` forms, for error messages that point at the alternatives.
+INPUT_CHOICES = "keyboard, mic[:DEVICE], FILE (.wav/.flac/.ogg), metronome:BPM[:PATTERN]"
+
+
+@runtime_checkable
+class OnsetSource(Protocol):
+    """A source of onset times in seconds on the session clock (``perf_counter() - t0``).
+
+    ``latency_s`` (optional attribute, read by the session): how long after an onset's time
+    it can at worst reach ``poll()``; the session waits that long before closing a decision.
+    """
+
+    name: str
+    period_hint_s: float | None
+
+    def start(self, t0: float) -> None:
+        """Begin producing onsets; ``t0`` is the session clock zero, a ``time.perf_counter()`` value."""
+
+    def poll(self) -> list[float]:
+        """Onsets (s, session clock) measured since the last poll; thread-safe and non-blocking."""
+
+    def stop(self) -> None:
+        """Release devices and threads; idempotent."""
+
+    def offline(self, duration_s: float) -> np.ndarray:
+        """All onsets in [0, duration_s), shape (n,), without any device or waiting."""
+
+
+def _positive(name, value, *, integer=False, allow_zero=False):
+    ok_type = isinstance(value, (int, np.integer)) if integer else isinstance(value, (int, float, np.integer, np.floating))
+    if isinstance(value, (bool, np.bool_)) or not ok_type or not math.isfinite(value) \
+            or value < 0 or (value == 0 and not allow_zero):
+        kind = "an integer" if integer else "a number"
+        raise ValueError(f"{name} must be {kind} {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+class SpectralFluxDetector:
+    """Streaming onset detector: feed blocks of any size, get onset times back.
+
+    ``sample_rate`` in Hz; ``hop`` and ``frame`` in samples (frame a multiple of hop);
+    ``gamma``: log compression of magnitudes normalised so a full-scale sine peaks at 1;
+    ``delta``: the threshold's floor, in mean log-flux per bin; ``ratio``: multiple of the
+    running median of the flux over the past ``median_s``; ``pre_max_s``: how far back a peak
+    must dominate; ``post_max``: look-ahead in hops; ``refractory_s``: the shortest interval
+    between two onsets; ``refine``: sub-hop refinement (off: the onset is the centre of frame
+    k's newest hop).
+
+    :meth:`process` returns onset times in seconds from the first sample fed.  The signal is
+    taken to be preceded by silence, so a sound starting at sample 0 is an onset at 0.
+    """
+
+    def __init__(self, sample_rate: float, hop: int = 128, frame: int = 512, *, gamma: float = 100.0,
+                 delta: float = 0.02, ratio: float = 2.0, median_s: float = 0.1, pre_max_s: float = 0.01,
+                 post_max: int = 1, refractory_s: float = 0.05, refine: bool = True):
+        self.sample_rate = _positive("sample_rate", sample_rate)
+        self.hop = _positive("hop", hop, integer=True)
+        self.frame = _positive("frame", frame, integer=True)
+        if self.frame % self.hop or self.frame < 2 * self.hop:
+            raise ValueError(f"frame must be a multiple of hop and at least 2 hops, got frame={frame!r}, hop={hop!r}")
+        self.gamma = _positive("gamma", gamma)
+        self.delta = _positive("delta", delta)
+        self.ratio = _positive("ratio", ratio, allow_zero=True)
+        self.refractory_s = _positive("refractory_s", refractory_s, allow_zero=True)
+        self.post_max = _positive("post_max", post_max, integer=True)
+        self.refine = bool(refine)
+        hop_s = self.hop / self.sample_rate
+        self._n_median = max(1, int(round(_positive("median_s", median_s) / hop_s)))
+        self._n_pre = max(1, int(round(_positive("pre_max_s", pre_max_s) / hop_s)))
+        # The split search for refinement covers the newest half of the frame: a Hann window's
+        # gain rises there, so that is where an onset sits when the flux peaks (see module doc).
+        self._search = self.frame // 2
+        self._m = min(max(8, int(round(4e-4 * self.sample_rate))), self.post_max * self.hop)  # needs m samples past the hop
+        self._window = np.hanning(self.frame + 1)[:-1]  # periodic Hann: hops overlap-add flat
+        self._scale = 2.0 / self._window.sum()
+        self.reset()
+
+    @property
+    def latency_s(self) -> float:
+        """The longest an onset waits before it can be declared: the refinement span of the
+        frame plus the peak picker's look-ahead (block buffering of the caller comes on top)."""
+        return (self._search + self.post_max * self.hop) / self.sample_rate
+
+    def reset(self) -> None:
+        """Forget all input: the next sample fed is time 0 again."""
+        self._n_hist = self._n_median + self.post_max + 1
+        # Absolute sample index of _buf[0]; the buffer starts with one frame of silence.
+        self._buf = np.zeros(self.frame + self._search + self._m + self.post_max * self.hop)
+        self._buf_start = -self._buf.size
+        self._n_in = 0
+        self._next_end = self.hop  # end sample (exclusive) of the next frame to analyse
+        self._prev_logmag = np.zeros(self.frame // 2 + 1)
+        self._flux = np.zeros(self._n_hist + self._n_pre)  # flux of the latest hops, oldest first
+        self._flux_end = self._next_end - self.hop  # end sample of the latest hop in _flux (0: none yet)
+        self._last_onset = -math.inf  # in samples
+
+    def process(self, block) -> list[float]:
+        """Feed samples, shape (n,) or (n, channels) (channels are averaged); return the onsets
+        (s from the first sample fed) that can be declared with the samples so far."""
+        x = np.asarray(block, dtype=np.float64)
+        if x.ndim == 2:
+            x = x.mean(axis=1)
+        if x.ndim != 1:
+            raise ValueError(f"block must have shape (n,) or (n, channels), got shape {np.shape(block)}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("block contains NaN or infinite samples")
+        out: list[float] = []
+        # Bounded chunks keep the frame matrix small when a whole file is fed at once.
+        chunk = 256 * self.hop
+        for i in range(0, x.size, chunk):
+            out.extend(self._process(x[i:i + chunk]))
+        return out
+
+    def _process(self, x: np.ndarray) -> list[float]:
+        self._buf = np.concatenate([self._buf, x])
+        self._n_in += x.size
+        n_frames = (self._n_in - self._next_end) // self.hop + 1 if self._n_in >= self._next_end else 0
+        onsets: list[float] = []
+        if n_frames > 0:
+            first = self._next_end - self.frame - self._buf_start
+            last = first + (n_frames - 1) * self.hop
+            frames = sliding_window_view(self._buf[first:last + self.frame], self.frame)[::self.hop]
+            logmag = np.log1p(self.gamma * self._scale * np.abs(np.fft.rfft(frames * self._window, axis=1)))
+            diff = np.diff(np.vstack([self._prev_logmag, logmag]), axis=0)
+            flux = np.maximum(diff, 0.0).mean(axis=1)
+            self._prev_logmag = logmag[-1]
+            onsets = self._pick(flux)
+            self._next_end += n_frames * self.hop
+        keep = self.frame + self._search + self._m + self.post_max * self.hop + self.hop
+        if self._buf.size > keep:
+            self._buf_start += self._buf.size - keep
+            self._buf = self._buf[-keep:]
+        return onsets
+
+    def _pick(self, new_flux: np.ndarray) -> list[float]:
+        """Peak-pick the hops that the new flux values complete (candidates ``post_max`` back)."""
+        f = np.concatenate([self._flux, new_flux])
+        self._flux = f[-(self._n_hist + self._n_pre):]
+        end0 = self._flux_end - (f.size - new_flux.size - 1) * self.hop  # end sample of f[0]
+        self._flux_end += new_flux.size * self.hop
+        n_med, n_pre, post = self._n_median, self._n_pre, self.post_max
+        # Candidates c: indices of f whose full look-back and look-ahead exist in f.
+        lo = max(n_med, n_pre)
+        c = np.arange(max(lo, f.size - new_flux.size - post), f.size - post)
+        if c.size == 0:
+            return []
+        thr = self.delta + self.ratio * np.median(sliding_window_view(f, n_med)[c - n_med], axis=1)
+        before = sliding_window_view(f, n_pre).max(axis=1)[c - n_pre]
+        after = sliding_window_view(f, post).max(axis=1)[c + 1]
+        fc = f[c]
+        hits = c[(fc > thr) & (fc > before) & (fc >= after)]
+        onsets = []
+        for k in hits:
+            end = end0 + int(k) * self.hop
+            if end <= 0:
+                continue  # frames over the silence padding only
+            at = self._refine(end) if self.refine else end - self.hop / 2
+            if at - self._last_onset >= self.refractory_s * self.sample_rate:
+                self._last_onset = at
+                onsets.append(max(at, 0.0) / self.sample_rate)
+        return onsets
+
+    def _refine(self, end: int) -> float:
+        """The sample in [end - frame/2, end) with the largest after/before energy ratio."""
+        m, s = self._m, self._search
+        i0 = end - s - m - self._buf_start
+        seg = self._buf[i0:end + m - self._buf_start]
+        e = np.concatenate([[0.0], np.cumsum(seg * seg)])
+        win = e[m:] - e[:-m]  # win[j] = energy of seg[j : j + m]
+        before, after = win[:s], win[m:m + s]  # split at seg index m + j, for j in [0, s)
+        # A floor relative to the louder side keeps digital silence from making ratios of zeros.
+        floor = 1e-12 + 1e-6 * after.max()
+        j = int(np.argmax((after + floor) / (before + floor)))
+        return float(end - s + j)
+
+
+def detect_onsets(signal, sample_rate: float, **kw) -> np.ndarray:
+    """Onset times (s from the first sample), shape (n,), of a whole signal, shape (n,) or
+    (n, channels): the streaming detector (:class:`SpectralFluxDetector`, same keywords) fed
+    the signal, then flushed with one frame of silence so onsets near the end are declared."""
+    det = SpectralFluxDetector(sample_rate, **kw)
+    x = np.asarray(signal, dtype=np.float64)
+    out = det.process(x)
+    out += det.process(np.zeros(det.frame))
+    n = x.shape[0] if x.ndim else 0
+    return np.asarray([t for t in out if t < n / det.sample_rate], dtype=np.float64)

@@ -1,0 +1,87 @@
+"""Presets (corob.presets): the format, the paper's 38, and that no preset drifts from the code."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from corob import paperdata, presets, units
+from corob.body import Body
+from corob.evaluate import evaluate_cpg, evaluate_filter, natural_period_s
+
+NAMES = presets.available()
+PAPER = [c.name for c in paperdata.champions()]
+
+
+def test_every_paper_champion_is_a_preset_with_its_best_filter():
+    assert set(PAPER) <= set(NAMES)
+    for c in paperdata.champions():
+        p = presets.load(c.name)
+        assert p.body == c.body and p.cpg.alleles == c.genome.alleles
+        assert p.paper["t0_s"] == pytest.approx(c.base_period_s)
+        if c.name == "S3-1":
+            assert p.filter is None and "no filter" in p.notes  # MODEL 5: none qualifies
+        else:
+            assert p.filter is not None
+            assert p.paper["filter_mean_q"] == pytest.approx(np.mean(p.paper["filter_final3"][1::2]))
+    # S3-4's best filter is the paper's Fig 6 filter, the top row of its brain4_final3 file (MODEL 8.6).
+    top = paperdata.path("unityshort_run3_brain4_final3.txt")
+    from corob.genome import read_genome_file
+
+    assert presets.load("S3-4").filter.alleles == read_genome_file(top).records[-1].alleles
+
+
+def test_the_best_filter_rule_reproduces_the_papers_table():
+    table = {"N1-1": 0.754, "N4-4": 0.652, "N5-4": 0.584, "S3-4": 0.721, "S4-2": 0.810, "S5-4": 0.847}
+    for name, q in table.items():
+        c = {x.name: x for x in paperdata.champions()}[name]
+        alleles, row = presets.paper_best_filter(c.filter_file())
+        assert np.mean(row[1::2]) == pytest.approx(q, abs=5e-4)
+    s31 = {x.name: x for x in paperdata.champions()}["S3-1"]
+    assert presets.paper_best_filter(s31.filter_file()) is None
+
+
+def test_unknown_and_broken_presets_are_named(tmp_path, monkeypatch):
+    with pytest.raises(presets.PresetError, match="unknown preset 'nope'; available: .*S3-4"):
+        presets.load("nope")
+    (tmp_path / "bad.json").write_text(json.dumps({"name": "bad", "body": "normal", "cpg": [1, 2]}))
+    monkeypatch.setenv("COROB_PRESETS", str(tmp_path))
+    with pytest.raises(presets.PresetError, match="bad.json: broken preset"):
+        presets.load("bad")
+
+
+def test_the_default_preset_is_upright_and_has_the_best_mean_q():
+    default = presets.load(presets.default_name())
+    rows = [presets.load(n) for n in NAMES]
+    upright = [p for p in rows if p.filter_scores and min(p.filter_scores["H"]) > 0.75]
+    assert default in upright or default.name in [p.name for p in upright]
+    best = max(upright, key=lambda p: p.filter_scores["mean_Q"])
+    assert default.name == best.name
+
+
+@pytest.fixture(scope="module")
+def bodies():
+    return {"normal": Body("normal"), "short": Body("short")}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_preset_never_drifts_from_the_code(name, bodies):
+    """Re-measure each preset as it was measured: T0, F1..F4, and Q, H at the five ratios (first seed)."""
+    p = presets.load(name)
+    b = bodies[p.body]
+    seed = p.provenance.get("seed", 111)
+    t0 = natural_period_s(p.cpg, b, seed=seed)
+    assert abs(t0 - p.t0_s) <= units.STEP_S + 1e-9
+    res = evaluate_cpg(p.cpg, b, seed=seed, repeats=3)
+    np.testing.assert_allclose(res.fitness, p.fitness, rtol=1e-9, atol=1e-9)  # the same seeds, the same numbers
+    fs = p.filter_scores
+    if fs is None:
+        return
+    fr = evaluate_filter(p.cpg, p.filter, b, t0_s=p.t0_s, ratios=fs["ratios"], seed=seed, repeats=1)
+    for k in range(len(fs["ratios"])):
+        q_runs, h_runs = fs["Q_runs"][k], fs["H_runs"][k]
+        # Within the spread of the five recorded runs (one run here, with its own seeds).
+        assert min(q_runs) - 1e-9 <= fr.q[k] <= max(q_runs) + 1e-9
+        assert min(h_runs) - 0.02 <= fr.height[k] <= max(h_runs) + 0.02
