@@ -15,8 +15,8 @@ Krebs & Schedl 2012, "Evaluating the online capabilities of onset detection meth
 A hop k is an onset when SF_k exceeds ``delta + ratio * median(SF over the past median_s)``,
 is the largest value from ``pre_max_s`` before it to ``post_max`` hops after it, and lies at
 least ``refractory_s`` after the previous onset.  The onset time is then refined below the
-hop: within the newest half of frame k, the sample that splits the signal into the largest
-energy ratio (after / before, over windows of about 0.4 ms).  On clicks that lands within a
+hop: within frame k, the sample that splits the signal into the largest energy ratio
+(after / before, over windows of about 0.4 ms).  On clicks that lands within a
 fraction of a millisecond of the true start.
 
 Why not a library: aubio's last release is from 2019, it builds only from source and is
@@ -84,12 +84,13 @@ class SpectralFluxDetector:
     between two onsets; ``refine``: sub-hop refinement (off: the onset is the centre of frame
     k's newest hop).
 
-    :meth:`process` returns onset times in seconds from the first sample fed.  The signal is
-    taken to be preceded by silence, so a sound starting at sample 0 is an onset at 0.
+    :meth:`process` returns onset times in seconds from the first sample fed.  Nothing before
+    the stream is assumed: the first frame is the flux's reference and the first ``median_s``
+    of flux trains the threshold, so no onset is declared in the first ``warmup_s``.
     """
 
     def __init__(self, sample_rate: float, hop: int = 128, frame: int = 512, *, gamma: float = 100.0,
-                 delta: float = 0.02, ratio: float = 2.0, median_s: float = 0.1, pre_max_s: float = 0.01,
+                 delta: float = 1e-4, ratio: float = 2.0, median_s: float = 0.1, pre_max_s: float = 0.01,
                  post_max: int = 1, refractory_s: float = 0.05, refine: bool = True):
         self.sample_rate = _positive("sample_rate", sample_rate)
         self.hop = _positive("hop", hop, integer=True)
@@ -105,9 +106,9 @@ class SpectralFluxDetector:
         hop_s = self.hop / self.sample_rate
         self._n_median = max(1, int(round(_positive("median_s", median_s) / hop_s)))
         self._n_pre = max(1, int(round(_positive("pre_max_s", pre_max_s) / hop_s)))
-        # The split search for refinement covers the newest half of the frame: a Hann window's
-        # gain rises there, so that is where an onset sits when the flux peaks (see module doc).
-        self._search = self.frame // 2
+        # The refinement searches the whole frame: with log compression the flux of a noise
+        # burst can peak three hops after it entered the frame, when spectral holes fill in.
+        self._search = self.frame
         self._m = min(max(8, int(round(4e-4 * self.sample_rate))), self.post_max * self.hop)  # needs m samples past the hop
         self._window = np.hanning(self.frame + 1)[:-1]  # periodic Hann: hops overlap-add flat
         self._scale = 2.0 / self._window.sum()
@@ -115,21 +116,26 @@ class SpectralFluxDetector:
 
     @property
     def latency_s(self) -> float:
-        """The longest an onset waits before it can be declared: the refinement span of the
-        frame plus the peak picker's look-ahead (block buffering of the caller comes on top)."""
+        """The longest an onset can wait before it is declared: one frame (the onset may sit
+        anywhere in the frame whose flux peaks) plus the peak picker's look-ahead.  Typical
+        waits are one to three hops; the caller's block buffering comes on top."""
         return (self._search + self.post_max * self.hop) / self.sample_rate
+
+    @property
+    def warmup_s(self) -> float:
+        """The start of a stream in which no onset can be declared (reference frame, threshold training)."""
+        return (self.frame + self._n_median * self.hop) / self.sample_rate
 
     def reset(self) -> None:
         """Forget all input: the next sample fed is time 0 again."""
         self._n_hist = self._n_median + self.post_max + 1
-        # Absolute sample index of _buf[0]; the buffer starts with one frame of silence.
-        self._buf = np.zeros(self.frame + self._search + self._m + self.post_max * self.hop)
-        self._buf_start = -self._buf.size
+        self._buf = np.zeros(0)
+        self._buf_start = 0  # absolute sample index of _buf[0]
         self._n_in = 0
-        self._next_end = self.hop  # end sample (exclusive) of the next frame to analyse
-        self._prev_logmag = np.zeros(self.frame // 2 + 1)
-        self._flux = np.zeros(self._n_hist + self._n_pre)  # flux of the latest hops, oldest first
-        self._flux_end = self._next_end - self.hop  # end sample of the latest hop in _flux (0: none yet)
+        self._next_end = self.frame  # end sample (exclusive) of the next frame to analyse
+        self._prev_logmag = None
+        self._flux = np.zeros(0)  # flux of the latest hops, oldest first
+        self._n_flux = 0  # flux values computed since the stream start
         self._last_onset = -math.inf  # in samples
 
     def process(self, block) -> list[float]:
@@ -152,54 +158,59 @@ class SpectralFluxDetector:
     def _process(self, x: np.ndarray) -> list[float]:
         self._buf = np.concatenate([self._buf, x])
         self._n_in += x.size
-        n_frames = (self._n_in - self._next_end) // self.hop + 1 if self._n_in >= self._next_end else 0
         onsets: list[float] = []
-        if n_frames > 0:
+        if self._n_in >= self._next_end:
+            n_frames = (self._n_in - self._next_end) // self.hop + 1
             first = self._next_end - self.frame - self._buf_start
-            last = first + (n_frames - 1) * self.hop
-            frames = sliding_window_view(self._buf[first:last + self.frame], self.frame)[::self.hop]
+            frames = sliding_window_view(self._buf[first:first + (n_frames - 1) * self.hop + self.frame],
+                                         self.frame)[::self.hop]
             logmag = np.log1p(self.gamma * self._scale * np.abs(np.fft.rfft(frames * self._window, axis=1)))
-            diff = np.diff(np.vstack([self._prev_logmag, logmag]), axis=0)
-            flux = np.maximum(diff, 0.0).mean(axis=1)
-            self._prev_logmag = logmag[-1]
-            onsets = self._pick(flux)
+            if self._prev_logmag is None:
+                # The first full frame is only the reference: what came before the stream is
+                # unknown, and padding it with silence would make every stream start an onset.
+                self._prev_logmag, logmag = logmag[0], logmag[1:]
+            if logmag.shape[0]:
+                ref = np.vstack([self._prev_logmag, logmag[:-1]])
+                flux = np.maximum(logmag - ref, 0.0).mean(axis=1)
+                self._prev_logmag = logmag[-1]
+                onsets = self._pick(flux)
             self._next_end += n_frames * self.hop
-        keep = self.frame + self._search + self._m + self.post_max * self.hop + self.hop
+        keep = self.frame + self._search + self._m + (self.post_max + 1) * self.hop
         if self._buf.size > keep:
             self._buf_start += self._buf.size - keep
             self._buf = self._buf[-keep:]
         return onsets
 
     def _pick(self, new_flux: np.ndarray) -> list[float]:
-        """Peak-pick the hops that the new flux values complete (candidates ``post_max`` back)."""
+        """Peak-pick the hops that the new flux values complete (candidates ``post_max`` back).
+
+        Flux value i (counted from the stream start) belongs to the frame ending at sample
+        ``frame + (i + 1) hop``; the first ``median_s`` of flux only trains the threshold.
+        """
+        n_old = self._flux.size
         f = np.concatenate([self._flux, new_flux])
+        i0 = self._n_flux - n_old  # stream index of f[0]
+        self._n_flux += new_flux.size
         self._flux = f[-(self._n_hist + self._n_pre):]
-        end0 = self._flux_end - (f.size - new_flux.size - 1) * self.hop  # end sample of f[0]
-        self._flux_end += new_flux.size * self.hop
         n_med, n_pre, post = self._n_median, self._n_pre, self.post_max
-        # Candidates c: indices of f whose full look-back and look-ahead exist in f.
-        lo = max(n_med, n_pre)
-        c = np.arange(max(lo, f.size - new_flux.size - post), f.size - post)
+        c = np.arange(max(n_med, n_pre, n_old - post), f.size - post)
         if c.size == 0:
             return []
         thr = self.delta + self.ratio * np.median(sliding_window_view(f, n_med)[c - n_med], axis=1)
         before = sliding_window_view(f, n_pre).max(axis=1)[c - n_pre]
         after = sliding_window_view(f, post).max(axis=1)[c + 1]
         fc = f[c]
-        hits = c[(fc > thr) & (fc > before) & (fc >= after)]
         onsets = []
-        for k in hits:
-            end = end0 + int(k) * self.hop
-            if end <= 0:
-                continue  # frames over the silence padding only
+        for k in c[(fc > thr) & (fc > before) & (fc >= after)]:
+            end = self.frame + (i0 + int(k) + 1) * self.hop
             at = self._refine(end) if self.refine else end - self.hop / 2
             if at - self._last_onset >= self.refractory_s * self.sample_rate:
                 self._last_onset = at
-                onsets.append(max(at, 0.0) / self.sample_rate)
+                onsets.append(at / self.sample_rate)
         return onsets
 
     def _refine(self, end: int) -> float:
-        """The sample in [end - frame/2, end) with the largest after/before energy ratio."""
+        """The sample in [end - frame, end) with the largest after/before energy ratio."""
         m, s = self._m, self._search
         i0 = end - s - m - self._buf_start
         seg = self._buf[i0:end + m - self._buf_start]

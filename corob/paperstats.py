@@ -305,14 +305,16 @@ def best_filter(records, min_height: float = UPRIGHT_HEIGHT) -> dict | None:
     mean of its odd columns (Q over the 5 ratios).  Even/odd are 0-based; the columns carry
     the median-chunk mix-up of MODEL 10 item 5, as the paper used them.
     """
-    for k, r in enumerate(reversed(list(records)), start=1):
-        f = np.asarray(r.fitness, dtype=float)
-        h, q = f[0::2], f[1::2]
-        if np.all(h >= min_height):
-            return {"rank_from_end": k, "alleles": tuple(r.alleles), "mean_q": float(q.mean()),
-                    "mean_h": float(h.mean()), "q": tuple(q.tolist()), "h": tuple(h.tolist())}
-    return None
+    from corob.presets import best_filter_record
 
+    best = best_filter_record(list(records), min_height)
+    if best is None:
+        return None
+    k, r = best
+    f = np.asarray(r.fitness, dtype=float)
+    h, q = f[0::2], f[1::2]
+    return {"rank_from_end": k, "alleles": tuple(r.alleles), "mean_q": float(q.mean()),
+            "mean_h": float(h.mean()), "q": tuple(q.tolist()), "h": tuple(h.tolist())}
 
 def _grid(c, measure: str) -> np.ndarray:
     return read_grid(paperdata.path(f"{_GRID_PREFIX[c.body]}_run{c.run}_cpg{c.pick}_{measure}.txt"))

@@ -125,21 +125,25 @@ def load(name: str) -> Preset:
     return Preset.from_json(doc, p)
 
 
-def paper_best_filter(final3_path) -> tuple[tuple, tuple] | None:
-    """The paper's best filter of one CPG (MODEL 5), from its ``_final3.txt``.
+def best_filter_record(records, min_height: float = UPRIGHT_H):
+    """The paper's best-filter rule (MODEL 5) on a ``_final3`` file's records; None if none qualifies.
 
-    Rows sorted ascending by the mean of the odd columns; walking from the end, the first row
+    Rows in ascending order of the mean of their odd columns; walking from the end, the first
     whose even columns (the "heights", mixed by the reference's median-chunk bug, MODEL 10
-    item 5) are all >= 0.75.  Returns (alleles, fitness row), or None when no row qualifies
-    (S3-1).  Its score is the mean of the odd columns.
+    item 5) are all >= 0.75.  Its score is the mean of the odd columns.  Returns
+    ``(rank_from_end, record)``.
     """
-    rows = read_genome_file(final3_path).records
-    rows = sorted(rows, key=lambda r: sum(r.fitness[1::2]) / len(r.fitness[1::2]))  # stable: file order on ties
-    for r in reversed(rows):
-        if all(h >= UPRIGHT_H for h in r.fitness[0::2]):
-            return r.alleles, r.fitness
+    rows = sorted(records, key=lambda r: sum(r.fitness[1::2]) / len(r.fitness[1::2]))  # stable: file order on ties
+    for k, r in enumerate(reversed(rows), start=1):
+        if all(h >= min_height for h in r.fitness[0::2]):
+            return k, r
     return None
 
+
+def paper_best_filter(final3_path) -> tuple[tuple, tuple] | None:
+    """The paper's best filter of one CPG from its ``_final3.txt``: (alleles, fitness row), or None (S3-1)."""
+    best = best_filter_record(read_genome_file(final3_path).records)
+    return None if best is None else (best[1].alleles, best[1].fitness)
 
 def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_repeats: int = 3,
             ratios=(0.618, 0.786, 1.0, 1.272, 1.618)) -> dict:

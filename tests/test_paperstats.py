@@ -237,7 +237,7 @@ class _Rec:
 
 
 def test_best_filter_rule():
-    recs = [_Rec((0.9, 0.9, 0.9, 0.9)), _Rec((0.8, 0.5, 0.76, 0.6)), _Rec((0.74, 1.0, 0.99, 1.0))]
+    recs = [_Rec((0.9, 0.2, 0.9, 0.3)), _Rec((0.8, 0.5, 0.76, 0.6)), _Rec((0.74, 1.0, 0.99, 1.0))]  # ascending mean Q
     bf = ps.best_filter(recs)  # the last row has an H below 0.75: the one before it wins
     assert bf["rank_from_end"] == 2 and bf["mean_q"] == pytest.approx(0.55) and bf["mean_h"] == pytest.approx(0.78)
     assert ps.best_filter([_Rec((0.5, 1.0))]) is None
