@@ -167,6 +167,14 @@ class SyncTracker:
         while self.onsets and self.onsets[0] < t_start:
             self.onsets.popleft()
 
+    def copy(self) -> "SyncTracker":
+        """A snapshot to score on another thread while this one keeps filling."""
+        other = SyncTracker.__new__(SyncTracker)
+        other.window_steps, other._n, other.t_end = self.window_steps, self._n, self.t_end
+        other._ring = self._ring.copy()
+        other.onsets = deque(self.onsets)
+        return other
+
     def window(self) -> np.ndarray:
         """The window's u in time order, shape (n, 4, 3)."""
         if self._n < self.window_steps:
@@ -258,6 +266,10 @@ class Session:
         self._t0 = 0.0
         self._clock_offset = 0.0
         self._stim = np.zeros(units.STEPS_PER_DECISION)
+        # In real time the scores (FFTs over an 8 s window, a few ms) run on a worker thread so
+        # a frame's compute stays short; headless runs score in line, so their logs are exact.
+        self._scorer = None
+        self._pending_scores = None
         self._tr_u = np.empty((units.STEPS_PER_DECISION, 12, 1))
         self._tr_out = np.zeros((units.STEPS_PER_DECISION, 4, 1))
 
@@ -319,6 +331,10 @@ class Session:
         finally:
             if self.source is not None and self.realtime:
                 self.source.stop()
+            if self._scorer is not None:
+                self._scorer.shutdown(wait=True)
+                if self._pending_scores is not None and self._pending_scores.done():
+                    self.scores = self._pending_scores.result()
         return self
 
     def _reset_in_place(self) -> None:
@@ -346,7 +362,7 @@ class Session:
         u = self._tr_u[:, :, 0].reshape(units.STEPS_PER_DECISION, 4, 3).copy()
         self.tracker.add(u, used, t_frame + units.DECISION_S)
         if self.frame % self.score_every == self.score_every - 1:
-            self.scores = self.tracker.scores(hint)
+            self._score(hint)
         lowpass = self._lowpass_trace()
         compute = time.perf_counter() - c0
         self.compute_times.append(compute)
@@ -363,6 +379,20 @@ class Session:
             self.event(f"simulation unstable ({reason}); resetting", "ERROR")
             self._reset_in_place()
         self.frame += 1
+
+    def _score(self, hint) -> None:
+        if not self.realtime:
+            self.scores = self.tracker.scores(hint)
+            return
+        if self._scorer is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._scorer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="corob-scores")
+        if self._pending_scores is not None:
+            if not self._pending_scores.done():
+                return  # still busy with the last window: skip this one rather than queue up
+            self.scores = self._pending_scores.result()
+        self._pending_scores = self._scorer.submit(self.tracker.copy().scores, hint)
 
     def _lowpass_trace(self) -> np.ndarray:
         """I_f after each of the decision's steps, rebuilt from the impulses (the kernel keeps only the last)."""

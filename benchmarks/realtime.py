@@ -1,0 +1,100 @@
+"""The real-time app's budget: compute per 0.1 s frame, onset-detector latency, tap-to-impulse latency.
+
+    .venv/bin/python benchmarks/realtime.py [--seconds 20] [--preset NAME]
+
+* compute per frame: a real-time session (wall-clock paced, as in the window, without the
+  window) with the built-in metronome and Rerun logging to a file; the median and 99th
+  percentile of the time from a decision's start to its end (robot, impulses, scores),
+  against a 5 ms target (20x real time);
+* the onset detector's algorithmic latency (what it must wait for before it can declare an
+  onset) at its default settings;
+* tap-to-impulse inside the process: a tap stamped at the key event, until the decision that
+  places it at its CPG step starts computing (bounded below by the one-decision lag that
+  lets every onset land on its own step, see ``app.session``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+from corob import presets, units
+from corob.body import Body
+from corob.robot import Robot
+
+from app.keyboard import TapSource
+from app.metronome import Metronome, parse_metronome
+from app.onsets import SpectralFluxDetector
+from app.rerun_log import RerunLogger
+from app.session import Session
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--preset", default=None)
+    args = ap.parse_args()
+    p = presets.load(args.preset or presets.default_name())
+    body = Body(p.body)
+
+    # 1. Compute per frame in a paced session with logging.
+    bpm = 60.0 / (1.25 * p.t0_s)
+    src = Metronome(parse_metronome(f"metronome:{bpm:.2f}"), seed=0, audible=False)
+    with tempfile.TemporaryDirectory() as tmp:
+        log = RerunLogger(body, rrd=os.path.join(tmp, "bench.rrd"))
+        s = Session(Robot(p.cpg, body, p.filter), src, sinks=[log], realtime=True, duration_s=args.seconds)
+        s.run()
+        log.close()
+    ct = np.array(s.compute_times) * 1000
+    print(f"corob real-time budget ({p.name}, {args.seconds:.0f} s paced session, Rerun to file)")
+    print(f"  compute per 0.1 s frame: median {np.median(ct):.2f} ms, 99th percentile {np.percentile(ct, 99):.2f} ms,"
+          f" max {ct.max():.2f} ms (target: 99th < 5 ms)")
+
+    # 2. Detector latency.
+    det = SpectralFluxDetector(48000)
+    print(f"  onset detector algorithmic latency: {det.latency_s * 1000:.1f} ms at 48 kHz (defaults)")
+
+    # 3. Tap to impulse: taps on a thread at random times, measured until their decision starts.
+    taps = TapSource()
+    s = Session(Robot(p.cpg, body, p.filter), taps, realtime=True, duration_s=6.0)
+    starts = {}
+    orig = s._decision
+
+    def timed(t_frame, behind, hint):
+        starts[s.frame] = time.perf_counter()
+        return orig(t_frame, behind, hint)
+
+    s._decision = timed
+    stamps = []
+
+    def tapper():
+        rng = np.random.default_rng(1)
+        time.sleep(0.5)
+        for _ in range(20):
+            time.sleep(float(rng.uniform(0.15, 0.3)))
+            t = time.perf_counter()
+            stamps.append(t)
+            taps.tap(t)
+
+    th = threading.Thread(target=tapper)
+    th.start()
+    s.run()
+    th.join()
+    t0 = s._t0
+    lat = []
+    for t in stamps:
+        frame = int((t - t0) / units.DECISION_S)
+        if frame in starts:
+            lat.append((starts[frame] - t) * 1000)
+    lat = np.array(lat)
+    print(f"  tap to impulse (in process): median {np.median(lat):.1f} ms, max {lat.max():.1f} ms over {lat.size} taps"
+          f" (the impulse lands on the tap's own CPG step; late taps: {s.queue.late})")
+
+
+if __name__ == "__main__":
+    main()

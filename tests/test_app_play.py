@@ -1,0 +1,128 @@
+"""``corob play`` headless: the .rrd it writes holds every entity, and the robot falls into step.
+
+The recordings are read back with Rerun's own reader (a local catalog server on loopback).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from corob import presets, units
+
+rr = pytest.importorskip("rerun")
+pytest.importorskip("datafusion")
+
+from app.rerun_log import ENTITY_PATHS  # noqa: E402
+
+
+def _play(args, tmp_path, name="play.rrd"):
+    out = tmp_path / name
+    p = subprocess.run([sys.executable, "-m", "app.cli", "play", "--headless", "--rrd", str(out), *args],
+                       capture_output=True, text=True, timeout=600)
+    return p, out
+
+
+def _read(path):
+    """Every column of a recording as a pandas frame indexed by sim_time, via Rerun's reader."""
+    with rr.server.Server(host="127.0.0.1", datasets={"rec": [str(path)]}) as server:
+        ds = server.client().get_dataset("rec")
+        return ds.reader(index="sim_time").to_pandas()
+
+
+def _series(df, entity, component="Scalars:scalars"):
+    col = f"/{entity}:{component}"
+    assert col in df.columns, f"{entity} missing from the recording"
+    s = df[["sim_time", col]].dropna()
+    t = s["sim_time"]
+    t = t.dt.total_seconds().to_numpy() if hasattr(t, "dt") else t.to_numpy(dtype=float)
+    return t, np.array([np.asarray(v)[0] for v in s[col]])
+
+
+@pytest.fixture(scope="module")
+def metronome_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("metronome")
+    p, out = _play(["--preset", "S5-4", "--input", "metronome:100:skip4", "--duration", "6"], tmp)
+    assert p.returncode == 0, p.stderr
+    return _read(out), p
+
+
+def test_a_metronome_run_records_every_entity_with_the_right_lengths(metronome_run):
+    df, _ = metronome_run
+    frames = 60
+    for entity in ENTITY_PATHS:
+        t, v = _series(df, entity)
+        if entity.startswith(("neurons/cpg", "stimulus/")):
+            assert len(v) == frames * units.STEPS_PER_DECISION, entity  # every CPG step
+        elif entity.startswith("sync/"):
+            assert len(v) == frames // 5, entity  # scores every 5 decisions
+        else:
+            assert len(v) == frames, entity
+    for b in ("base", "LH_upper", "RF_lower"):
+        assert f"/world/robot/{b}:Transform3D:translation" in df.columns
+    # Impulses: 100 bpm with every 4th beat skipped, at whole CPG steps.
+    t, imp = _series(df, "stimulus/impulse")
+    beats = t[imp > 0.5]
+    assert 6 * 100 / 60 * 0.75 - 2 <= len(beats) <= 6 * 100 / 60 * 0.75 + 1
+    _, filt = _series(df, "stimulus/filtered")
+    assert filt.max() > 0
+
+
+def test_a_file_input_run_places_impulses_at_the_clicks(tmp_path):
+    sf = pytest.importorskip("soundfile")
+    sr = 44100
+    clicks = np.arange(0.5, 5.0, 0.45)
+    x = np.zeros(int(5.5 * sr))
+    burst = np.random.default_rng(0).standard_normal(256) * np.exp(-np.arange(256) / 40)
+    for c in clicks:
+        i = int(c * sr)
+        x[i:i + 256] += 0.5 * burst
+    wav = tmp_path / "clicks.wav"
+    sf.write(wav, x, sr)
+    p, out = _play(["--preset", "S5-4", "--input", str(wav), "--duration", "5"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    df = _read(out)
+    t, imp = _series(df, "stimulus/impulse")
+    got = t[imp > 0.5] - units.STEP_S  # the time column stamps the end of each step
+    assert len(got) == len(clicks)
+    assert np.max(np.abs(got - clicks)) <= 0.010 + units.STEP_S
+    for entity in ENTITY_PATHS:
+        _series(df, entity)
+
+
+def test_bad_inputs_give_one_line_and_exit_code_2(tmp_path):
+    bad = tmp_path / "notaudio.wav"
+    bad.write_text("not audio at all")
+    cases = [
+        (["--preset", "nope"], "unknown preset 'nope'; available:"),
+        (["--input", "metronome:fast"], "metronome"),
+        (["--input", str(tmp_path / "missing.wav")], "no such file"),
+        (["--input", str(bad)], "notaudio.wav"),
+        (["--stim-window", "8-16"], "--stim-window"),
+    ]
+    for args, message in cases:
+        p, _ = _play(args + ["--duration", "1"], tmp_path)
+        assert p.returncode == 2, (args, p.stderr)
+        err = p.stderr.strip().splitlines()
+        assert message in p.stderr and "Traceback" not in p.stderr, (args, p.stderr)
+        assert err[-1].startswith("corob play: error:"), err
+
+
+def test_the_sync_score_rises_with_the_stimulus_and_falls_after_it(tmp_path):
+    """The paper's Figure 6 shape for S3-4, its own entrainment example, at 1.25 x T0."""
+    s34 = presets.load("S3-4")
+    bpm = 60.0 / (1.25 * s34.t0_s)
+    p, out = _play(["--preset", "S3-4", "--input", f"metronome:{bpm:.3f}", "--stim-window", "8:16",
+                    "--duration", "26"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    t, sync = _series(_read(out), "sync/wavelet")
+
+    def mean(a, b):
+        return sync[(t >= a) & (t < b)].mean()
+
+    before, during, after = mean(5, 8), mean(13, 16.5), mean(23, 26)
+    assert during > 1.3 * before
+    assert during > 1.3 * after
