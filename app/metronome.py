@@ -225,7 +225,7 @@ class _Schedule:
             sounding = not (s.skip_every and k % s.skip_every == 0)
             if s.pattern:
                 sounding = sounding and s.pattern[k % len(s.pattern)] == "x"
-            if sounding:
+            if sounding and t >= 0:  # a first beat jittered before 0 is dropped, as corob.stimulus does
                 self._pending.append(t)
         self._pending.sort()
         i = int(np.searchsorted(self._pending, t_end, side="left"))
@@ -322,44 +322,41 @@ class Metronome:
         from app.audio import AudioUnavailable, clock_offset, open_output
 
         try:
-            stream, sr = open_output(self._callback_factory, device=self.device)
+            stream, sr, name = open_output(self._callback_factory, device=self.device)
+            self._offset = clock_offset(stream)  # perf_counter - stream.time, before any callback
+            stream.start()
         except AudioUnavailable as e:
             self.audio_status = f"silent: {e}"
             return
+        except Exception as e:  # PortAudioError on start: no sound, but the beats still come
+            self.audio_status = f"silent: cannot start audio output ({e})"
+            return
         self._stream = stream
-        self._offset = clock_offset(stream)  # perf_counter - stream.time
-        self.audio_status = f"clicking on {stream.device_name} at {sr:g} Hz"
+        self.audio_status = f"clicking on {name} at {sr:g} Hz"
 
     def _callback_factory(self, sample_rate: float):
         """The output callback: each block gets the clicks of the beats that fall in it, placed
         by the block's DAC time, so the sound is heard at the scheduled times."""
         wave = click(sample_rate)
         sched = _Schedule(self.spec, self.seed)
-        tail = np.zeros(0, dtype=np.float32)  # the part of a click that ran past the last block
-        queued: list[float] = []
+        due: list[float] = []  # beats drawn from the schedule, not yet placed
+        tail = np.zeros(wave.size, dtype=np.float32)  # click samples that run past the block
+        tail_n = 0
 
         def callback(outdata, frames, time_info, status):
-            nonlocal tail
-            outdata.fill(0)
-            n = min(tail.size, frames)
-            outdata[:n, 0] += tail[:n]
-            tail = tail[n:]
-            # Session time of the block's first sample at the speaker.
+            nonlocal tail_n
+            buf = np.zeros(frames + wave.size, dtype=np.float32)
+            buf[:tail_n] = tail[:tail_n]
+            # Session time (s after start_s) of the block's first sample at the speaker.
             t_block = time_info.outputBufferDacTime + self._offset - self._t0 - self.start_s
-            queued.extend(sched.until(t_block + frames / sample_rate))
-            while queued:
-                i = int(round((queued.pop(0) - t_block) * sample_rate))
-                if i < 0:
-                    continue  # due before this block reached the speaker: too late to sound
-                seg = wave[:frames - i]
-                outdata[i:i + seg.size, 0] += seg
-                if seg.size < wave.size:
-                    rest = wave[seg.size:]
-                    if tail.size < rest.size:
-                        tail = np.concatenate([tail, np.zeros(rest.size - tail.size, np.float32)])
-                    tail = tail.copy()
-                    tail[:rest.size] += rest
-            if outdata.shape[1] > 1:
-                outdata[:, 1:] = outdata[:, :1]
+            due.extend(sched.until(t_block + frames / sample_rate))
+            for t in due:
+                i = int(round((t - t_block) * sample_rate))
+                if i >= 0:  # a beat due before the block reaches the speaker is too late to sound
+                    buf[i:i + wave.size] += wave
+            due.clear()
+            tail_n = wave.size
+            tail[:] = buf[frames:frames + wave.size]
+            outdata[:] = buf[:frames, None]
 
         return callback

@@ -261,7 +261,8 @@ class Session:
         self.next_robot = next_robot  # () -> (Robot, name) for the "next preset" key
         self.frame = 0
         self.scores: dict = {}
-        self.compute_times: list[float] = []
+        self.compute_times: list[float] = []  # per decision: robot, impulses, scores
+        self.frame_times: list[float] = []  # per decision: all of it, logging and window included
         self._stop = False
         self._t0 = 0.0
         self._clock_offset = 0.0
@@ -374,6 +375,7 @@ class Session:
                                     "stimulus_on": self.controls.stimulus_on})
         for s in self.sinks:
             s.frame(rec, self.scores, body)
+        self.frame_times.append(time.perf_counter() - c0)
         if not self.robot.sound():
             reason = body.instability() or "the body left the floor or the state diverged"
             self.event(f"simulation unstable ({reason}); resetting", "ERROR")

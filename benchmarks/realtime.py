@@ -51,9 +51,12 @@ def main():
         s.run()
         log.close()
     ct = np.array(s.compute_times) * 1000
+    ft = np.array(s.frame_times) * 1000
     print(f"corob real-time budget ({p.name}, {args.seconds:.0f} s paced session, Rerun to file)")
     print(f"  compute per 0.1 s frame: median {np.median(ct):.2f} ms, 99th percentile {np.percentile(ct, 99):.2f} ms,"
           f" max {ct.max():.2f} ms (target: 99th < 5 ms)")
+    print(f"  with Rerun logging:      median {np.median(ft):.2f} ms, 99th percentile {np.percentile(ft, 99):.2f} ms,"
+          f" max {ft.max():.2f} ms")
 
     # 2. Detector latency.
     det = SpectralFluxDetector(48000)

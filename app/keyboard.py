@@ -1,0 +1,169 @@
+"""Taps from keys: :class:`TapSource` (an OnsetSource fed by ``tap()``) and :class:`TerminalTaps`.
+
+A tap's time is the ``time.perf_counter()`` of the key event, taken by whoever sees the event
+(the viewer's key callback, or the terminal reader here) and handed to ``tap(t)``.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import select
+import sys
+import threading
+import time
+
+import numpy as np
+
+__all__ = ["TapSource", "TerminalTaps", "KeyboardInputError"]
+
+
+class KeyboardInputError(RuntimeError):
+    """Terminal key input is not possible here (stdin is not a terminal)."""
+
+
+class TapSource:
+    """Onsets from taps: ``tap(t)`` with the ``perf_counter()`` time of the key event.
+
+    Taps before ``start()`` have no place on the session clock and are dropped; taps closer
+    than ``min_interval_s`` to the previous one are key auto-repeat or a double strike and
+    are dropped too.  ``offline(d)`` returns the taps received so far (a replay), since taps
+    cannot be known ahead.
+    """
+
+    period_hint_s = None
+    latency_s = 0.0
+
+    def __init__(self, name: str = "keyboard (space)", min_interval_s: float = 0.05):
+        if isinstance(min_interval_s, bool) or not isinstance(min_interval_s, (int, float)) or not min_interval_s >= 0:
+            raise ValueError(f"min_interval_s must be a number of seconds >= 0, got {min_interval_s!r}")
+        self.name = name
+        self.min_interval_s = float(min_interval_s)
+        self._t0: float | None = None
+        self._queue: collections.deque = collections.deque()  # appends and pops are thread-safe
+        self._all: list[float] = []
+        self._last = -float("inf")
+        self._lock = threading.Lock()
+
+    def tap(self, t: float | None = None) -> None:
+        """Record a tap at ``perf_counter()`` time ``t`` (None: now); callable from any thread."""
+        t = time.perf_counter() if t is None else float(t)
+        t0 = self._t0
+        if t0 is None:
+            return
+        with self._lock:
+            if t - self._last < self.min_interval_s:
+                return
+            self._last = t
+        self._queue.append(t - t0)
+
+    def start(self, t0: float) -> None:
+        self._t0 = float(t0)
+        self._last = -float("inf")
+
+    def poll(self) -> list[float]:
+        out = []
+        while self._queue:
+            out.append(self._queue.popleft())
+        self._all.extend(out)
+        return out
+
+    def stop(self) -> None:
+        self._t0 = None
+
+    def offline(self, duration_s: float) -> np.ndarray:
+        self.poll()
+        t = np.asarray(sorted(self._all), dtype=np.float64)
+        return t[(t >= 0) & (t < duration_s)]
+
+
+#: Terminal escape sequences of the keys the session's controls know, by name.
+_ESCAPES = {"\x1b[A": "up", "\x1b[B": "down", "\x1b[C": "right", "\x1b[D": "left",
+            "\x1bOA": "up", "\x1bOB": "down", "\x1bOC": "right", "\x1bOD": "left"}
+
+
+class TerminalTaps:
+    """Read single key presses from a terminal in a thread: space calls ``on_tap(t)`` with the
+    ``perf_counter()`` time the key was read, other keys call ``on_key(name)`` (a character,
+    or ``up``/``down``/``left``/``right``).
+
+    The terminal is put in cbreak mode (no line buffering, no echo) rather than full raw mode,
+    so Ctrl-C still interrupts; ``stop()`` restores it.  ``fd`` defaults to stdin; anything
+    that is not a TTY is refused with :class:`KeyboardInputError`.
+    """
+
+    def __init__(self, on_tap=None, on_key=None, *, fd: int | None = None):
+        self.on_tap = on_tap
+        self.on_key = on_key
+        self.fd = sys.stdin.fileno() if fd is None else int(fd)
+        if not os.isatty(self.fd):
+            raise KeyboardInputError("keyboard taps in the terminal need an interactive terminal, and stdin is "
+                                     "not one; tap in the viewer window instead, or use --input FILE or "
+                                     "metronome:BPM")
+        self._saved = None
+        self._thread = None
+        self._stop = threading.Event()
+
+    def start(self) -> "TerminalTaps":
+        import termios
+        import tty
+
+        if self._thread is not None:
+            return self
+        self._saved = termios.tcgetattr(self.fd)
+        tty.setcbreak(self.fd)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._read, name="corob-keys", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        import termios
+
+        self._stop.set()
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            thread.join(timeout=1.0)
+        saved, self._saved = self._saved, None
+        if saved is not None:
+            termios.tcsetattr(self.fd, termios.TCSADRAIN, saved)
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    def _read(self) -> None:
+        while not self._stop.is_set():
+            # A timeout so that stop() is noticed without a key press.
+            ready, _, _ = select.select([self.fd], [], [], 0.05)
+            if not ready:
+                continue
+            t = time.perf_counter()
+            try:
+                data = os.read(self.fd, 64).decode("utf-8", "replace")
+            except OSError:  # the terminal went away
+                return
+            if not data:
+                return
+            for key in _split_keys(data):
+                if key == " ":
+                    if self.on_tap is not None:
+                        self.on_tap(t)
+                elif self.on_key is not None:
+                    self.on_key(key)
+
+
+def _split_keys(data: str) -> list[str]:
+    """Characters and known escape sequences of one read, as key names."""
+    keys, i = [], 0
+    while i < len(data):
+        seq = data[i:i + 3]
+        if seq in _ESCAPES:
+            keys.append(_ESCAPES[seq])
+            i += 3
+        else:
+            keys.append(data[i])
+            i += 1
+    return keys

@@ -1,0 +1,606 @@
+"""The app's onset sources: detector, metronome, files, microphone (a real PortAudio stream on
+PulseAudio's null sink, set up by .ci/audio-setup.sh), taps and terminal keys."""
+
+from __future__ import annotations
+
+import importlib.abc
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.audio import (PORTAUDIO_MISSING, AudioFileError, AudioInputError, FileSource, MicrophoneSource,
+                       SampleClock, list_devices)
+from app.keyboard import KeyboardInputError, TapSource, TerminalTaps
+from app.metronome import Metronome, MetronomeSpec, click, parse_metronome
+from app.onsets import OnsetSource, SpectralFluxDetector, detect_onsets
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+# -- generated click tracks --------------------------------------------------------------------
+
+def tempo_change_times(lead_s=1.0):
+    """8 beats at 100 bpm, then 10 at 150 bpm."""
+    a = lead_s + np.arange(8) * 0.6
+    return np.concatenate([a, a[-1] + 0.4 + np.arange(10) * 0.4])
+
+
+def click_track(sr, times, kind="click", snr_db=None, amp=0.5, tail_s=1.5, seed=0):
+    """(signal, true onset times): ``kind`` clicks (2.5 kHz, 1 ms decay) or noise bursts (5 ms
+    decay) at ``times``; digital silence around them, or white noise throughout at ``snr_db``
+    against the events' first 5 ms."""
+    rng = np.random.default_rng(seed)
+    n = np.arange(int(0.02 * sr))
+    if kind == "click":
+        ev = np.sin(2 * np.pi * 2500 * n / sr) * np.exp(-n / (0.001 * sr))
+    else:
+        ev = rng.standard_normal(n.size) * np.exp(-n / (0.005 * sr))
+    ev *= amp / np.abs(ev).max()
+    idx = np.round(np.asarray(times) * sr).astype(int)
+    x = np.zeros(idx[-1] + int(tail_s * sr))
+    for i in idx:
+        x[i:i + ev.size] += ev
+    if snr_db is not None:
+        rms = np.sqrt(np.mean(ev[:int(0.005 * sr)] ** 2))
+        x += rng.standard_normal(x.size) * rms / 10 ** (snr_db / 20)
+    return x, idx / sr
+
+
+def match(got, truth, tol_s):
+    """(errors of matched truths, misses, extras), each truth matched to the nearest onset."""
+    got, truth = np.asarray(got, float), np.asarray(truth, float)
+    if got.size == 0:
+        return np.zeros(0), truth.size, 0
+    d = np.abs(got[None, :] - truth[:, None])
+    j = d.argmin(axis=1)
+    hit = d[np.arange(truth.size), j] <= tol_s
+    errors = (got[j] - truth)[hit]
+    used = set(j[hit].tolist())
+    return errors, int((~hit).sum()) + (int(hit.sum()) - len(used)), got.size - len(used)
+
+
+# -- the detector ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("sr", [44100, 48000])
+@pytest.mark.parametrize("kind", ["click", "burst"])
+@pytest.mark.parametrize("snr_db", [None, 20])
+def test_detector_click_tracks_with_silence_noise_and_tempo_change(sr, kind, snr_db):
+    x, truth = click_track(sr, tempo_change_times(), kind, snr_db, seed=sr + len(kind))
+    got = detect_onsets(x, sr)
+    errors, misses, extras = match(got, truth, 0.010)
+    assert (misses, extras) == (0, 0), f"{misses} missed, {extras} extra: {got}"
+    assert np.abs(errors).max() < 0.005
+    assert np.median(np.abs(errors)) < 0.001
+
+
+@pytest.mark.parametrize("amp", [0.02, 0.002])
+def test_detector_quiet_clicks_in_noise(amp):
+    # The log compression and the median threshold make the level irrelevant down to -54 dBFS.
+    x, truth = click_track(48000, tempo_change_times(), "burst", snr_db=20, amp=amp, seed=3)
+    errors, misses, extras = match(detect_onsets(x, 48000), truth, 0.010)
+    assert (misses, extras) == (0, 0)
+
+
+def test_detector_finds_nothing_in_silence_or_steady_noise():
+    sr = 44100
+    assert detect_onsets(np.zeros(3 * sr), sr).size == 0
+    noise = np.random.default_rng(0).standard_normal(3 * sr) * 0.05
+    assert detect_onsets(noise, sr).size == 0
+
+
+def test_streaming_in_random_blocks_equals_offline():
+    sr = 44100
+    x, truth = click_track(sr, tempo_change_times(), "burst", snr_db=20, seed=1)
+    offline = detect_onsets(x, sr)
+    rng = np.random.default_rng(7)
+    det = SpectralFluxDetector(sr)
+    got, i = [], 0
+    while i < x.size:
+        n = int(rng.integers(1, 3000))
+        got += det.process(x[i:i + n])
+        i += n
+    got += det.process(np.zeros(det.frame))
+    np.testing.assert_array_equal(np.asarray(got), offline)
+    assert offline.size == truth.size
+
+
+def test_detector_declares_within_its_latency():
+    sr = 48000
+    x, truth = click_track(sr, tempo_change_times(0.5), "click", snr_db=20, seed=2)
+    det = SpectralFluxDetector(sr)
+    declared = []  # (onset time, time of the last sample fed when it was declared)
+    for i in range(0, x.size, det.hop):
+        for t in det.process(x[i:i + det.hop]):
+            declared.append((t, (i + det.hop) / sr))
+    waits = np.array([b - a for a, b in declared])
+    assert len(declared) == truth.size
+    assert waits.max() <= det.latency_s + 1e-9
+    assert det.latency_s == pytest.approx((det.frame + det.hop) / sr)
+
+
+def test_detector_sample_offset_refinement_is_sub_hop():
+    sr = 48000
+    rng = np.random.default_rng(5)
+    truth = 0.5 + np.sort(rng.uniform(0, 4, 12)).round(3) + np.arange(12) * 0.1
+    x, truth = click_track(sr, truth, "click")
+    errors, misses, extras = match(detect_onsets(x, sr), truth, 0.010)
+    assert (misses, extras) == (0, 0)
+    assert np.abs(errors).max() < 0.5 * 128 / sr  # better than half a hop at any phase
+
+
+def test_detector_rejects_bad_settings_and_blocks():
+    with pytest.raises(ValueError, match="frame must be a multiple of hop"):
+        SpectralFluxDetector(44100, hop=100, frame=512)
+    with pytest.raises(ValueError, match="sample_rate"):
+        SpectralFluxDetector(0)
+    with pytest.raises(ValueError, match="refractory_s"):
+        SpectralFluxDetector(44100, refractory_s=-1)
+    det = SpectralFluxDetector(44100)
+    with pytest.raises(ValueError, match="NaN"):
+        det.process([0.0, np.nan])
+    with pytest.raises(ValueError, match="shape"):
+        det.process(np.zeros((2, 2, 2)))
+
+
+def test_refractory_period_merges_close_onsets():
+    sr = 44100
+    x, _ = click_track(sr, [1.0, 1.03, 2.0])
+    assert detect_onsets(x, sr, refractory_s=0.05).size == 2
+    assert detect_onsets(x, sr, refractory_s=0.02).size == 3
+
+
+# -- the metronome -----------------------------------------------------------------------------
+
+def test_parse_metronome_forms():
+    assert parse_metronome("metronome:120") == MetronomeSpec(bpm=120.0)
+    s = parse_metronome("metronome:120:skip4,jitter0.02")
+    assert (s.skip_every, s.jitter_frac) == (4, 0.02)
+    assert parse_metronome("metronome:120:skip4+jitter0.02") == s
+    s = parse_metronome("metronome:90:ramp140/20,x.xx,poly2:3")
+    assert (s.ramp_to_bpm, s.ramp_s, s.pattern, s.poly) == (140.0, 20.0, "x.xx", (2, 3))
+    assert parse_metronome(str(s)) == s
+
+
+@pytest.mark.parametrize("text, says", [
+    ("metronome", "BPM is missing"),
+    ("metronome:", "BPM is missing"),
+    ("metronom:120", "must start with 'metronome:'"),
+    ("metronome:fast", "BPM must be a number"),
+    ("metronome:1000", "bpm must be in [20, 400]"),
+    ("metronome:120:skip", "skip needs a whole number >= 2"),
+    ("metronome:120:skip1", "skip needs a whole number >= 2"),
+    ("metronome:120:skip2.5", "skip needs a whole number >= 2"),
+    ("metronome:120:jitter", "jitter's fraction of the period must be a number"),
+    ("metronome:120:jitter0.9", "jitter_frac must be in [0, 0.25]"),
+    ("metronome:120:ramp140", "ramp needs a target tempo and a duration"),
+    ("metronome:120:ramp140/0", "ramp_s must be a positive number"),
+    ("metronome:120:ramp1000/10", "ramp_to_bpm must be in [20, 400]"),
+    ("metronome:120:poly2", "poly needs two whole numbers"),
+    ("metronome:120:poly0:3", "poly must be (steps, beats)"),
+    ("metronome:120:....", "at least one x"),
+    ("metronome:120:xox", "unknown PATTERN item 'xox'"),
+    ("metronome:120:skip4,,jitter0.1", "empty PATTERN item"),
+    ("metronome:120:skip4,skip3", "skip is given twice"),
+])
+def test_parse_metronome_errors_are_one_clear_line(text, says):
+    with pytest.raises(ValueError) as e:
+        parse_metronome(text)
+    msg = str(e.value)
+    assert says in msg and "\n" not in msg
+    assert "metronome:BPM[:PATTERN]" in msg and "skipN" in msg  # what is valid
+
+
+def test_metronome_spec_validates_fields():
+    with pytest.raises(ValueError, match="skip_every"):
+        MetronomeSpec(bpm=120, skip_every=1)
+    with pytest.raises(ValueError, match="ramp_to_bpm and ramp_s go together"):
+        MetronomeSpec(bpm=120, ramp_to_bpm=140)
+
+
+def test_metronome_skip4_removes_positions_0_4_8():
+    m = Metronome(parse_metronome("metronome:120:skip4"))
+    expected = [k * 0.5 for k in range(20) if k % 4]
+    np.testing.assert_allclose(m.offline(10.0), expected, atol=1e-12)
+    assert m.period_hint_s == 0.5
+    assert isinstance(m, OnsetSource)
+
+
+def test_metronome_explicit_pattern_and_skip_combine():
+    t = Metronome(parse_metronome("metronome:60:x.xx")).offline(8.0)
+    np.testing.assert_allclose(t, [0, 2, 3, 4, 6, 7])
+    t = Metronome(parse_metronome("metronome:60:x.xx,skip3")).offline(8.0)
+    np.testing.assert_allclose(t, [2, 4, 7])
+
+
+def test_metronome_jitter_is_seeded_and_sized():
+    spec = parse_metronome("metronome:120:jitter0.05,skip4")
+    a, b = Metronome(spec, seed=3).offline(300.0), Metronome(spec, seed=3).offline(300.0)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, Metronome(spec, seed=4).offline(300.0))
+    assert np.all(np.diff(a) > 0)
+    k = np.round(a / 0.5)
+    dev = a - k * 0.5
+    assert np.std(dev) == pytest.approx(0.05 * 0.5, rel=0.15)
+    assert set((k % 4).astype(int)) == {1, 2, 3}  # the skip keeps counting beats, not sounds
+    # Skipping beats moves none of the others: the same draws per beat.
+    all_beats = Metronome(parse_metronome("metronome:120:jitter0.05"), seed=3).offline(300.0)
+    assert set(a) <= set(all_beats)
+
+
+def test_metronome_ramp_is_monotone_and_ends_at_its_tempo():
+    t = Metronome(parse_metronome("metronome:90:ramp140/20")).offline(40.0)
+    p = np.diff(t)
+    assert p[0] == pytest.approx(60 / 90, rel=0.02)
+    assert np.all(np.diff(p[t[1:] < 20]) < 0)
+    np.testing.assert_allclose(p[t[:-1] > 20.5], 60 / 140, rtol=1e-9)
+    assert np.all(np.diff(p) <= 1e-12)
+    slow = np.diff(Metronome(parse_metronome("metronome:140:ramp90/10")).offline(20.0))
+    assert np.all(np.diff(slow) >= -1e-12) and slow[-1] == pytest.approx(60 / 90)
+
+
+def test_metronome_poly_plays_m_beats_per_n_steps():
+    spec = parse_metronome("metronome:100:poly2:3")  # steps of 0.6 s: cycles of 1.2 s with 3 beats
+    t = Metronome(spec).offline(12.0)
+    assert spec.period_s == pytest.approx(0.4)
+    cycles = np.floor(t / (2 * 60 / 100) + 1e-9)
+    assert np.all(np.bincount(cycles.astype(int)) == 3)
+    t = Metronome(parse_metronome("metronome:100:poly3:2")).offline(18.0)
+    np.testing.assert_allclose(np.diff(t), 0.9)
+
+
+def test_metronome_live_poll_gives_the_schedule_on_the_session_clock():
+    m = Metronome(parse_metronome("metronome:400:skip4"), lead_in_s=0.05)
+    t0 = time.perf_counter() - 2.0  # a session that began 2 s ago
+    m.start(t0)
+    got = []
+    for _ in range(12):
+        time.sleep(0.05)
+        got += m.poll()
+    now = time.perf_counter() - t0
+    m.stop()
+    m.stop()
+    assert all(t <= now for t in got)
+    np.testing.assert_allclose(np.asarray(got) - m.start_s, m.offline(now - m.start_s)[:len(got)], atol=1e-12)
+    assert len(got) >= len(m.offline(now - m.start_s - 0.06))
+    assert m.start_s == pytest.approx(2.05, abs=0.02)
+
+
+def test_metronome_without_output_device_is_silent_but_keeps_time():
+    m = Metronome(parse_metronome("metronome:120"), audible=True, device=99999, lead_in_s=0.0)
+    m.start(time.perf_counter())
+    time.sleep(0.05)
+    assert m.audio_status.startswith("silent:")
+    assert m.poll() == [m.start_s]
+    m.stop()
+    assert Metronome(parse_metronome("metronome:120")).audio_status.startswith("off")
+
+
+def test_click_is_short_and_detectable():
+    sr = 44100
+    w = click(sr)
+    assert w.dtype == np.float32 and w.ndim == 1 and w.size < 0.05 * sr
+    assert np.abs(w).max() == pytest.approx(0.5)
+    x = np.zeros(2 * sr, np.float32)
+    x[sr:sr + w.size] = w
+    got = detect_onsets(x, sr)
+    assert got.size == 1 and abs(got[0] - 1.0) < 0.001
+
+
+# -- files -------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def wav_track(tmp_path_factory):
+    sf = pytest.importorskip("soundfile")
+    sr = 44100
+    x, truth = click_track(sr, tempo_change_times(0.5), "burst", snr_db=20, seed=11)
+    stereo = np.stack([x, 0.5 * x], axis=1) * 0.9
+    path = tmp_path_factory.mktemp("audio") / "clicks.wav"
+    sf.write(path, stereo, sr)
+    return path, truth, stereo, sr
+
+
+def test_file_source_offline_on_a_wav(wav_track):
+    path, truth, stereo, sr = wav_track
+    src = FileSource(path, play=False)
+    got = src.offline(60.0)
+    errors, misses, extras = match(got, truth, 0.010)
+    assert (misses, extras) == (0, 0)
+    np.testing.assert_allclose(got, detect_onsets(stereo.astype(np.float32).mean(axis=1), sr), atol=1e-9)
+    np.testing.assert_array_equal(src.offline(3.0), got[got < 3.0])
+    assert src.name == "file clicks.wav" and src.period_hint_s is None
+
+
+@pytest.mark.parametrize("fmt", ["FLAC", "OGG"])
+def test_file_source_reads_flac_and_ogg(tmp_path, wav_track, fmt):
+    sf = pytest.importorskip("soundfile")
+    _, truth, stereo, sr = wav_track
+    path = tmp_path / f"clicks.{fmt.lower()}"
+    sf.write(path, stereo, sr, format=fmt)
+    errors, misses, extras = match(FileSource(path, play=False).offline(60.0), truth, 0.010)
+    assert (misses, extras) == (0, 0)
+
+
+def test_file_source_errors_name_the_file_and_the_formats(tmp_path):
+    bad = tmp_path / "notes.wav"
+    bad.write_text("not audio at all")
+    for path in (bad, tmp_path / "missing.flac"):
+        with pytest.raises(AudioFileError) as e:
+            FileSource(path)
+        msg = str(e.value)
+        assert str(path) in msg and "WAV, FLAC, OGG" in msg and "\n" not in msg
+
+
+def test_file_source_live_silent_releases_onsets_on_time(wav_track):
+    path, truth, _, _ = wav_track
+    src = FileSource(path, play=False)
+    t0 = time.perf_counter()
+    src.start(t0)
+    started = time.perf_counter() - t0
+    time.sleep(0.9)
+    got = src.poll()
+    now = time.perf_counter() - t0
+    src.stop()
+    expected = src.offline(60.0)
+    n = len(got)
+    assert n >= 1 and all(g <= now for g in got)
+    np.testing.assert_allclose(np.asarray(got) - src._play_start, expected[:n], atol=1e-12)
+    assert 0.0 <= src._play_start <= started
+
+
+# -- the microphone: errors --------------------------------------------------------------------
+
+def test_microphone_missing_device_lists_devices_and_other_inputs():
+    pytest.importorskip("sounddevice", exc_type=OSError)
+    with pytest.raises(AudioInputError) as e:
+        MicrophoneSource(device=99999)
+    msg = str(e.value)
+    assert "99999" in msg and "input devices:" in msg
+    assert "keyboard" in msg and "metronome:BPM" in msg and "FILE" in msg
+
+
+def test_microphone_in_an_environment_without_devices():
+    # PulseAudio's ALSA hook only routes to a running server: a bogus one leaves no devices.
+    code = ("import sounddevice as sd\n"
+            "if any(d['max_input_channels'] > 0 for d in sd.query_devices()): print('HAS-DEVICES'); raise SystemExit\n"
+            "from app.audio import MicrophoneSource, AudioInputError\n"
+            "try:\n    MicrophoneSource()\nexcept AudioInputError as e:\n    print(e)\n")
+    env = dict(os.environ, PULSE_SERVER="unix:/nonexistent/corob-test")
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
+    if "PortAudio library" in r.stderr:
+        pytest.skip(PORTAUDIO_MISSING)
+    if "HAS-DEVICES" in r.stdout:
+        pytest.skip("this machine has audio input hardware outside PulseAudio")
+    assert "no audio input device found" in r.stdout
+    assert "input devices: none" in r.stdout and "keyboard" in r.stdout, r.stdout + r.stderr
+
+
+class _NoPortAudio(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name == "sounddevice":
+            raise OSError("PortAudio library not found")
+        return None
+
+
+def test_missing_portaudio_is_named(monkeypatch):
+    monkeypatch.delitem(sys.modules, "sounddevice", raising=False)
+    monkeypatch.setattr(sys, "meta_path", [_NoPortAudio()] + sys.meta_path)
+    assert list_devices() == PORTAUDIO_MISSING
+    with pytest.raises(AudioInputError) as e:
+        MicrophoneSource()
+    assert "apt install libportaudio2" in str(e.value) and "metronome:BPM" in str(e.value)
+
+
+def test_sample_clock_ignores_implausible_stamps_and_follows_drift():
+    sr, block = 48000, 128
+    clock = SampleClock(sr, block, plausible_s=0.02)
+    rng = np.random.default_rng(0)
+    ref_true, drift = 100.0, 50e-6  # 50 ppm
+    ready_at = None
+    for k in range(3000):
+        n = k * block
+        t = ref_true + n / sr * (1 + drift)
+        bogus = 0.5 if k < 400 else (0.08 if 1500 <= k < 1700 else 0.0)  # start-up and playback transients
+        ok = clock.update(t - bogus + rng.normal(0, 2e-4), n, reported_latency_s=0.003 + bogus)
+        if ok and ready_at is None:
+            ready_at = k
+        if ok:
+            assert abs(clock.time_of(n / sr) - t) < 0.001
+    assert ready_at >= 400
+    # An overflow loses samples: the clock re-settles onto the new reference.
+    n = 3000 * block
+    for k in range(200):
+        clock.update(ref_true + 0.05 + (n + k * block) / sr, n + k * block, overflow=(k == 0))
+    assert clock.time_of(n / sr) == pytest.approx(ref_true + 0.05 + n / sr, abs=1e-3)
+
+
+def test_microphone_offline_refuses():
+    pytest.importorskip("sounddevice", exc_type=OSError)
+    try:
+        mic = MicrophoneSource()
+    except AudioInputError:
+        pytest.skip("no audio input device")
+    with pytest.raises(AudioInputError, match="no offline mode"):
+        mic.offline(10.0)
+
+
+# -- the microphone: a real PortAudio stream on PulseAudio's null sink ---------------------------
+
+SINK = "corob_null"
+
+
+def _virtual_audio_missing() -> str | None:
+    hint = "run .ci/audio-setup.sh (a PulseAudio null sink) to enable"
+    if shutil.which("pactl") is None:
+        return f"no PulseAudio client tools: {hint}"
+    try:
+        r = subprocess.run(["pactl", "list", "short", "sources"], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        return f"pactl failed ({e}): {hint}"
+    if r.returncode != 0:
+        return f"no PulseAudio server ({r.stderr.strip() or r.returncode}): {hint}"
+    if f"{SINK}.monitor" not in r.stdout:
+        return f"no {SINK} null sink: {hint}"
+    try:
+        import sounddevice  # noqa: F401
+    except OSError:
+        return PORTAUDIO_MISSING
+    return None
+
+
+@pytest.fixture(scope="module")
+def mic():
+    """(a started MicrophoneSource on the null sink's monitor, t0); output goes to the sink."""
+    reason = _virtual_audio_missing()
+    if reason:
+        pytest.skip(reason)
+    # Point this process's PulseAudio clients at the null sink, never at a real speaker or mic.
+    saved = {k: os.environ.get(k) for k in ("PULSE_SINK", "PULSE_SOURCE")}
+    os.environ["PULSE_SINK"], os.environ["PULSE_SOURCE"] = SINK, f"{SINK}.monitor"
+    src = MicrophoneSource()
+    t0 = time.perf_counter()
+    src.start(t0)
+    try:
+        assert src.wait_ready(10.0), "the null sink's monitor never delivered settled stamps"
+        yield src, t0
+    finally:
+        src.stop()
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _play_and_listen(mic_src, t0, play, duration_s):
+    """Run ``play()`` (which starts some output), wait, and return the microphone's onsets
+    and the session time up to which everything played has surely been heard."""
+    mic_src.poll()
+    play()
+    time.sleep(duration_s + mic_src.latency_s + 0.2)
+    got = np.asarray(mic_src.poll())
+    return got, time.perf_counter() - t0 - mic_src.latency_s - 0.05
+
+
+def test_microphone_onsets_arrive_on_the_session_clock(mic):
+    import sounddevice as sd
+
+    src, t0 = mic
+    sr = 48000
+    offsets = np.concatenate([0.3 + 0.36 * np.arange(6), 2.46 + 0.24 * np.arange(6)])  # a tempo change
+    wave = click(sr)
+    sig = np.zeros(int((offsets[-1] + 0.3) * sr), np.float32)
+    for o in offsets:
+        i = int(round(o * sr))
+        sig[i:i + wave.size] += wave
+    dac, pos = [], [0]
+
+    def callback(out, frames, time_info, status):
+        i = pos[0]
+        dac.append((i, time_info.outputBufferDacTime, time.perf_counter() - time_info.currentTime))
+        chunk = sig[i:i + frames]
+        out.fill(0)
+        out[:chunk.size, 0] = chunk
+        pos[0] = i + frames
+
+    stream = sd.OutputStream(samplerate=sr, channels=1, dtype="float32", latency="low", callback=callback)
+    got, _ = _play_and_listen(src, t0, stream.start, sig.size / sr)
+    stream.close()
+    d = np.array(dac)
+    truth = []
+    for o in offsets:
+        s = int(round(o * sr))
+        k = np.searchsorted(d[:, 0], s, side="right") - 1
+        truth.append(d[k, 1] + (s - d[k, 0]) / sr + np.median(d[:, 2]) - t0)
+    errors, misses, extras = match(got, truth, 0.030)
+    assert (misses, extras) == (0, 0), f"got {got}, truth {truth}"
+    assert np.abs(errors).max() < 0.030
+
+
+def test_audible_metronome_is_heard_at_its_scheduled_times(mic):
+    src, t0 = mic
+    met = Metronome(parse_metronome("metronome:240:skip4"), audible=True, lead_in_s=0.3)
+    got, heard_until = _play_and_listen(src, t0, lambda: met.start(t0), 2.3)
+    beats = np.asarray(met.poll())
+    status = met.audio_status
+    met.stop()
+    assert status.startswith("clicking on"), status
+    beats = beats[beats < heard_until]
+    heard = got[got < heard_until + 0.03]
+    assert beats.size >= 5
+    errors, misses, extras = match(heard, beats, 0.030)
+    assert (misses, extras) == (0, 0), f"heard {heard}, scheduled {beats}"
+
+
+def test_audible_file_onsets_match_what_is_heard(mic, wav_track):
+    src, t0 = mic
+    path = wav_track[0]
+    fs = FileSource(path, play=True)
+    got, heard_until = _play_and_listen(src, t0, lambda: fs.start(t0), 3.5)
+    released = np.asarray(fs.poll())
+    status = fs.audio_status
+    fs.stop()
+    assert status.startswith("playing on"), status
+    released = released[released < heard_until]
+    got = got[got < heard_until + 0.03]
+    errors, misses, extras = match(got, released, 0.030)
+    assert len(released) >= 5 and (misses, extras) == (0, 0), f"heard {got}, released {released}"
+
+
+# -- taps and terminal keys --------------------------------------------------------------------
+
+def test_tap_source_puts_taps_on_the_session_clock():
+    src = TapSource()
+    src.tap(5.0)  # before start: no session clock yet
+    t0 = 1000.0
+    src.start(t0)
+    for t in (1000.5, 1001.25, 1001.26, 1002.0):  # 1001.26: auto-repeat, within 50 ms
+        src.tap(t)
+    assert src.poll() == pytest.approx([0.5, 1.25, 2.0])
+    assert src.poll() == []
+    before = time.perf_counter()
+    src.start(before)
+    src.tap()
+    (t,) = src.poll()
+    assert 0 <= t <= time.perf_counter() - before
+    np.testing.assert_allclose(src.offline(1.5), [t, 0.5, 1.25])
+
+
+def test_terminal_taps_read_keys_from_a_pty_and_restore_it():
+    import pty
+    import termios
+
+    master, slave = pty.openpty()
+    try:
+        before = termios.tcgetattr(slave)
+        taps, keys = [], []
+        with TerminalTaps(on_tap=taps.append, on_key=keys.append, fd=slave) as tt:
+            assert termios.tcgetattr(slave) != before  # cbreak: no line buffering
+            t_a = time.perf_counter()
+            os.write(master, b" ")
+            os.write(master, b"p\x1b[A")
+            deadline = time.time() + 2
+            while (len(taps) < 1 or len(keys) < 2) and time.time() < deadline:
+                time.sleep(0.01)
+            tt.stop()
+            assert termios.tcgetattr(slave) == before
+        assert len(taps) == 1 and t_a <= taps[0] <= time.perf_counter()
+        assert keys == ["p", "up"]
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_terminal_taps_refuse_a_pipe():
+    r, w = os.pipe()
+    try:
+        with pytest.raises(KeyboardInputError, match="not a TTY|not one"):
+            TerminalTaps(fd=r)
+    finally:
+        os.close(r)
+        os.close(w)
