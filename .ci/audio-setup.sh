@@ -14,7 +14,13 @@ corob_audio_setup() {
     local pkgs="libportaudio2 pulseaudio pulseaudio-utils libasound2-plugins"
     if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
         local missing="" p
-        for p in $pkgs; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
+        # dpkg -s succeeds for removed packages whose config files remain: ask for the status.
+        for p in $pkgs; do
+            case "$(dpkg-query -W -f='${Status}' "$p" 2>/dev/null)" in
+                *" installed") ;;
+                *) missing="$missing $p" ;;
+            esac
+        done
         if [ -n "$missing" ]; then
             if ! { apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
                     apt-get install -y -qq --no-install-recommends $missing; } >>"$log" 2>&1; then

@@ -30,7 +30,7 @@ import numpy as np
 from app.onsets import INPUT_CHOICES, SpectralFluxDetector
 
 __all__ = ["AudioError", "AudioUnavailable", "AudioInputError", "AudioFileError", "list_devices",
-           "MicrophoneSource", "FileSource", "SampleClock", "open_output", "clock_offset"]
+           "MicrophoneSource", "FileSource", "SampleClock", "OutputClock", "open_output", "clock_offset"]
 
 PORTAUDIO_MISSING = "sounddevice needs the PortAudio library (apt install libportaudio2)"
 FILE_FORMATS = "WAV, FLAC, OGG (and the other formats libsndfile reads: AIFF, MP3, ...)"
@@ -74,7 +74,8 @@ def list_devices() -> str:
     except Exception as e:  # PortAudio refusing to enumerate: say so rather than crash a listing
         return f"PortAudio cannot list devices: {e}"
     lines = []
-    for kind, key, default in (("input", "max_input_channels", default_in), ("output", "max_output_channels", default_out)):
+    for kind, default in (("input", default_in), ("output", default_out)):
+        key = f"max_{kind}_channels"
         found = [d for d in devices if d[key] > 0]
         lines.append(f"{kind} devices:" + ("" if found else " none"))
         for d in found:
@@ -100,11 +101,11 @@ def clock_offset(stream, tries: int = 5) -> float:
     return best[1]
 
 
-def open_output(make_callback, *, device=None, sample_rate=None, channels: int = 1):
+def open_output(make_callback, *, device=None, sample_rate=None, channels: int = 1, blocksize: int = 512):
     """An unstarted ``sounddevice.OutputStream`` on ``device`` (None: the default output).
 
-    ``make_callback(sample_rate)`` returns the stream callback.  Returns ``(stream,
-    sample_rate, device_name)``; raises :class:`AudioUnavailable` when there is no library,
+    ``make_callback(sample_rate)`` returns the stream callback, called with ``blocksize``
+    frames.  Returns ``(stream, sample_rate, device_name)``; raises :class:`AudioUnavailable` when there is no library,
     no output device or the device refuses the stream.
     """
     sd = _sounddevice()
@@ -114,8 +115,10 @@ def open_output(make_callback, *, device=None, sample_rate=None, channels: int =
         info = sd.query_devices(device, "output")
         sr = float(sample_rate or info["default_samplerate"])
         ch = max(1, min(int(channels), int(info["max_output_channels"])))
+        # High latency: the sound is placed by time stamps, so a deep buffer costs no accuracy
+        # and spares the underruns a Python callback gets at PulseAudio's low latency.
         stream = sd.OutputStream(device=info["index"], samplerate=sr, channels=ch, dtype="float32",
-                                 latency="low", callback=make_callback(sr))
+                                 blocksize=int(blocksize), latency="high", callback=make_callback(sr))
     except AudioUnavailable:
         raise
     except Exception as e:  # PortAudioError, ValueError (no such device): all mean "no sound"
@@ -148,8 +151,10 @@ class SampleClock:
     * the estimate starts once the plausible ``ref_k`` stay within ``tol_s`` over
       ``settle_s`` (after ``settle_max_s`` with no such run, every stamp is taken as it is);
     * it follows drift by a one-pole filter (``alpha``) of the ``ref_k`` within ``tol_s`` of
-      it, ignores the others, and re-anchors when an offset holds steady for ``jump_s`` or
-      after an overflow.
+      it and ignores the others; it re-anchors after an overflow, on a steady run of later
+      stamps (``settle_s``: the stamps had been claiming too much latency, as PulseAudio's do
+      in plateaus of a few ms for the first seconds), and on earlier stamps that hold
+      steady for ``jump_s``.
     """
 
     def __init__(self, sample_rate: float, block: int, *, tol_s: float = 0.002, settle_s: float = 0.15,
@@ -184,12 +189,17 @@ class SampleClock:
             if steady or waited > self.settle_max_s:
                 self.ref, self._outlier_from = float(np.median(rec)), None
             return self.ref is not None
-        if abs(r - self.ref) < self.tol_s:
-            self.ref += self.alpha * (r - self.ref)
+        d = r - self.ref
+        if abs(d) < self.tol_s:
+            self.ref += self.alpha * d
             self._outlier_from = None
-        elif self._outlier_from is None:
+            return True
+        if self._outlier_from is None:
             self._outlier_from = n_first
-        elif steady and (n_first - self._outlier_from) / self.sample_rate > self.jump_s:
+        # Stamps that err claim too much latency (too early), never too little: a steady run
+        # of later stamps is the truth at once, a steady run of earlier ones only if it lasts.
+        hold = 0.0 if d > 0 else self.jump_s
+        if steady and (n_first - self._outlier_from) / self.sample_rate >= hold:
             self.ref, self._outlier_from = float(np.median(rec)), None
             self.reanchors += 1
         return True
@@ -197,6 +207,48 @@ class SampleClock:
     def time_of(self, t_s: float) -> float:
         """Stream-clock time of the sample ``t_s`` seconds after sample 0."""
         return self.ref + t_s
+
+
+class OutputClock:
+    """When each sample of an output stream reaches the speaker, on the session clock.
+
+    The output callback calls :meth:`update` with its ``time_info`` and the index of the
+    block's first sample; :attr:`ready` turns true once the DAC stamps have settled (PulseAudio
+    asks for about 0.5 s of audio up front and stamps it as if it played at once), and then
+    :meth:`session_time` maps sample indices to session seconds.  :meth:`refresh` (from the
+    main thread, now and then) re-measures the stream-to-perf_counter offset.
+    """
+
+    def __init__(self, stream, sample_rate: float, block: int, t0: float):
+        self.stream = stream
+        self.sample_rate = float(sample_rate)
+        self.t0 = float(t0)
+        self.offset = clock_offset(stream)
+        self._clock = SampleClock(sample_rate, block, plausible_s=math.inf)
+        self._next_refresh = time.perf_counter() + 1.0
+        self.underflows = 0  # blocks the device played before the callback filled them
+
+    @property
+    def ready(self) -> bool:
+        return self._clock.ref is not None
+
+    def update(self, time_info, n_first: int, status=None) -> bool:
+        """Take a callback's DAC stamp (and its status flags); returns :attr:`ready`."""
+        if status is not None and status.output_underflow:
+            self.underflows += 1
+        return self._clock.update(time_info.outputBufferDacTime, n_first)
+
+    def session_time(self, n: int) -> float:
+        """Session time (s) at which output sample ``n`` is heard (requires :attr:`ready`)."""
+        return self._clock.time_of(n / self.sample_rate) + self.offset - self.t0
+
+    def refresh(self) -> None:
+        if time.perf_counter() > self._next_refresh:
+            self._next_refresh = time.perf_counter() + 1.0
+            try:
+                self.offset = clock_offset(self.stream)
+            except Exception:  # a stream closed meanwhile keeps its last offset
+                pass
 
 
 class MicrophoneSource:
@@ -236,6 +288,7 @@ class MicrophoneSource:
         self._sd = sd
         self.device = int(info["index"])
         self.device_name = str(info["name"])
+        self._max_channels = int(info["max_input_channels"])
         self.sample_rate = float(sample_rate or info["default_samplerate"])
         self.detector = SpectralFluxDetector(self.sample_rate, hop=hop, frame=frame, **detector)
         self.name = f"mic ({self.device_name}, device {self.device})"
@@ -268,14 +321,23 @@ class MicrophoneSource:
 
         def callback(indata, frames, time_info, status):
             # Copy and stamp only: detection happens in the worker.
-            blocks.put((indata[:, 0].copy(), time_info.inputBufferAdcTime, time_info.currentTime,
-                        time.perf_counter(), bool(status.input_overflow)))
+            x = indata[:, 0].copy() if indata.shape[1] == 1 else indata.mean(axis=1)
+            blocks.put((x, time_info.inputBufferAdcTime, time_info.currentTime, time.perf_counter(),
+                        bool(status.input_overflow)))
 
-        stream = None
+        stream, error = None, None
+        # Some hardware devices open only in stereo; a mono request is tried first.
+        for channels in sorted({1, min(2, self._max_channels)}):
+            try:
+                stream = self._sd.InputStream(device=self.device, samplerate=self.sample_rate, channels=channels,
+                                              dtype="float32", blocksize=self.detector.hop, latency="low",
+                                              callback=callback)
+                break
+            except Exception as e:  # PortAudioError: retried, then reported with the device list
+                error = e
         try:
-            stream = self._sd.InputStream(device=self.device, samplerate=self.sample_rate, channels=1,
-                                          dtype="float32", blocksize=self.detector.hop, latency="low",
-                                          callback=callback)
+            if stream is None:
+                raise error
             self._offset = clock_offset(stream)
             stream.start()
         except Exception as e:
@@ -283,6 +345,7 @@ class MicrophoneSource:
             raise _input_error(f"cannot open audio input device {self.device} ({self.device_name}): {e}") from None
         self._stream = stream
         self._stream_latency = float(stream.latency)
+        self.latency_s = self._stream_latency + self.detector.hop / self.sample_rate + self.detector.latency_s + 0.005
         self._thread = threading.Thread(target=self._work, name="corob-mic", daemon=True)
         self._thread.start()
 
@@ -381,15 +444,19 @@ class FileSource:
     """Onsets of an audio file, detected by the same streaming detector as the microphone.
 
     ``offline(d)`` runs the detector over the file's blocks.  Live, the file plays in real
-    time from ``start()``, audibly on the default output when there is one (``play=True``),
-    else silently by the clock (``audio_status`` says which); ``poll()`` returns the onsets
-    whose time has come, at ``play start + file time`` where the play start is when the
-    first sample reaches the speaker.  ``detector``: keywords of
-    :class:`~app.onsets.SpectralFluxDetector`.
+    time, audibly on the default output when there is one (``play=True``), else silently by
+    the clock (``audio_status`` says which); ``poll()`` returns the onsets whose time has come,
+    at ``play_start_s + file time``.  Silent, ``play_start_s`` is the session time of
+    ``start()``; audible, it is when the file's first sample reaches the speaker: the output
+    plays silence until its timing has settled (:class:`OutputClock`), so no onset is late.
+    ``detector``: keywords of :class:`~app.onsets.SpectralFluxDetector`.
     """
 
     period_hint_s = None
     latency_s = 0.0  # onsets are known ahead of the sound
+    #: Give up on a silent output after this long and play by the clock instead.
+    OUTPUT_TIMEOUT_S = 5.0
+    OUTPUT_BLOCK = 512
 
     def __init__(self, path, play: bool = True, *, device=None, block: int = 4096, **detector):
         self.path = Path(path)
@@ -402,7 +469,8 @@ class FileSource:
             data, sr = soundfile.read(str(self.path), dtype="float32", always_2d=True)
         except Exception as e:  # LibsndfileError, TypeError for odd files: all mean "unreadable"
             reason = " ".join(str(e).split())
-            raise AudioFileError(f"{self.path}: cannot read audio ({reason}); supported formats: {FILE_FORMATS}") from None
+            raise AudioFileError(f"{self.path}: cannot read audio ({reason}); "
+                                 f"supported formats: {FILE_FORMATS}") from None
         if data.shape[0] == 0:
             raise AudioFileError(f"{self.path}: the file has no samples; supported formats: {FILE_FORMATS}")
         self.sample_rate = float(sr)
@@ -416,9 +484,15 @@ class FileSource:
         self.name = f"file {self.path.name}"
         self._onsets: np.ndarray | None = None
         self._stream = None
-        self._play_start: float | None = None
+        self._clock: OutputClock | None = None
+        self.play_start_s: float | None = None
         self._released = 0
         self.audio_status = "off (play=False)" if not self.play else "not started"
+
+    @property
+    def output_underflows(self) -> int:
+        """Output blocks played before the callback filled them (the sound then runs late)."""
+        return self._clock.underflows if self._clock is not None else 0
 
     def onsets(self) -> np.ndarray:
         """All onsets of the file (s from its start), shape (n,): the detector fed block by block."""
@@ -443,21 +517,30 @@ class FileSource:
         self.onsets()
         self._t0 = float(t0)
         self._released = 0
-        self._play_start = None
+        self.play_start_s = None
+        self._started_s = time.perf_counter() - self._t0
         if self.play:
             try:
                 self._open_output()
                 return
             except AudioUnavailable as e:
                 self.audio_status = f"silent: {e}"
-        self._play_start = time.perf_counter() - self._t0
+        self.play_start_s = time.perf_counter() - self._t0
 
     def poll(self) -> list[float]:
-        if self._play_start is None or self._onsets is None:
+        if self._onsets is None:
             return []
-        now = time.perf_counter() - self._t0 - self._play_start
-        j = int(np.searchsorted(self._onsets, now, side="right"))
-        out = (self._onsets[self._released:j] + self._play_start).tolist()
+        now = time.perf_counter() - self._t0
+        if self._clock is not None:
+            self._clock.refresh()
+        if self.play_start_s is None:
+            if self._stream is not None and now - self._started_s > self.OUTPUT_TIMEOUT_S:
+                self.stop()
+                self.audio_status = "silent: the audio output never started playing"
+                self.play_start_s = now
+            return []
+        j = int(np.searchsorted(self._onsets, now - self.play_start_s, side="right"))
+        out = (self._onsets[self._released:j] + self.play_start_s).tolist()
         self._released = max(self._released, j)
         return out
 
@@ -473,30 +556,38 @@ class FileSource:
 
     def _open_output(self) -> None:
         data = self.data
-        pos = [0]
+        state = {"n": 0, "first": None}  # output samples so far; output index of the file's sample 0
 
         def make_callback(sr):
             sd = _sounddevice()
 
             def callback(outdata, frames, time_info, status):
-                i = pos[0]
-                if i == 0:
-                    self._play_start = time_info.outputBufferDacTime + self._offset - self._t0
-                chunk = data[i:i + frames]
-                ch = min(chunk.shape[1], outdata.shape[1])
+                n = state["n"]
+                state["n"] = n + frames
                 outdata.fill(0)
+                clock = self._clock
+                if clock is None or not clock.update(time_info, n, status):
+                    return  # silence until the stamps can be trusted
+                if state["first"] is None:
+                    state["first"] = n + frames  # the file starts with the next block
+                first = state["first"]
+                # Re-read every block: the clock follows drift between audio and system clocks.
+                self.play_start_s = clock.session_time(first)
+                if n < first:
+                    return
+                chunk = data[n - first:n - first + frames]
+                ch = min(chunk.shape[1], outdata.shape[1])
                 outdata[:chunk.shape[0], :ch] = chunk[:, :ch]
                 if ch < outdata.shape[1]:
                     outdata[:chunk.shape[0], ch:] = chunk[:, :1]
-                pos[0] = i + frames
                 if chunk.shape[0] < frames:
                     raise sd.CallbackStop
 
             return callback
 
         stream, sr, name = open_output(make_callback, device=self.device, sample_rate=self.sample_rate,
-                                       channels=min(2, data.shape[1]))
-        self._offset = clock_offset(stream)
+                                       channels=min(2, data.shape[1]), blocksize=self.OUTPUT_BLOCK)
+        self._clock = OutputClock(stream, sr, self.OUTPUT_BLOCK, self._t0)
         try:
             stream.start()
         except Exception as e:

@@ -160,7 +160,8 @@ def parse_metronome(text: str) -> MetronomeSpec:
             key = "ramp"
             to, slash, dur = item[4:].partition("/")
             if not slash:
-                raise _bad(text, f"{item!r}: ramp needs a target tempo and a duration, rampBPM/SECONDS (e.g. ramp140/20)")
+                raise _bad(text, f"{item!r}: ramp needs a target tempo and a duration, "
+                                 "rampBPM/SECONDS (e.g. ramp140/20)")
             kw["ramp_to_bpm"] = _number(text, to, f"{item!r}: the ramp's target BPM")
             kw["ramp_s"] = _number(text, dur, f"{item!r}: the ramp's duration in seconds")
         elif item.startswith("poly"):
@@ -247,16 +248,21 @@ def click(sample_rate: float, duration_s: float = 0.012) -> np.ndarray:
 class Metronome:
     """An :class:`~app.onsets.OnsetSource` that plays a :class:`MetronomeSpec`.
 
-    ``offline(d)`` is the exact schedule in [0, d).  Live, beat times are ``start_s + schedule``
-    on the session clock, where ``start_s`` is the session time of ``start()`` plus
-    ``lead_in_s`` (room for an audible click to reach the speaker in time); ``poll()`` returns
-    the beats whose time has come, at their scheduled times.  ``audible``: click through the
-    default output device if there is one; ``audio_status`` says what happened.
+    ``offline(d)`` is the exact schedule in [0, d).  Live, beat times are ``start_s +
+    schedule`` on the session clock and ``poll()`` returns the beats whose time has come, at
+    their scheduled times.  Silent, ``start_s`` is the session time of ``start()`` plus
+    ``lead_in_s``.  ``audible``: clicks through the output device (None: the default) when
+    there is one; the clicks are placed by the output's settled DAC stamps, and ``start_s``
+    is fixed once they have settled (about 0.6 s on PulseAudio) plus ``lead_in_s``, so every
+    beat is heard at its time.  ``audio_status`` says what happened.
     """
 
     latency_s = 0.0
+    #: Give up on a silent output after this long and keep time by the clock instead.
+    OUTPUT_TIMEOUT_S = 5.0
+    OUTPUT_BLOCK = 256
 
-    def __init__(self, spec: MetronomeSpec, seed=0, *, audible: bool = False, lead_in_s: float = 0.2,
+    def __init__(self, spec: MetronomeSpec, seed=0, *, audible: bool = False, lead_in_s: float = 0.1,
                  device=None):
         if not isinstance(spec, MetronomeSpec):
             raise ValueError(f"spec must be a MetronomeSpec (see parse_metronome), got {spec!r}")
@@ -271,11 +277,17 @@ class Metronome:
         self.period_hint_s = spec.period_s
         self._lock = threading.Lock()
         self._live: _Schedule | None = None
-        self._pending: list[float] = []
         self._stream = None
+        self._clock = None
         self._t0 = 0.0
-        self.start_s = 0.0
+        self.start_s: float | None = None
+        self.unsounded = 0  # beats whose click could not be placed in time
         self.audio_status = "off (audible=False)" if not self.audible else "not started"
+
+    @property
+    def output_underflows(self) -> int:
+        """Output blocks played before the callback filled them (clicks may be lost or late)."""
+        return self._clock.underflows if self._clock is not None else 0
 
     def offline(self, duration_s: float) -> np.ndarray:
         """The sounding beat times in [0, duration_s), shape (n,), seconds."""
@@ -286,28 +298,30 @@ class Metronome:
     def start(self, t0: float) -> None:
         self.stop()
         self._t0 = float(t0)
-        self.start_s = time.perf_counter() - self._t0 + self.lead_in_s
+        self._started_s = time.perf_counter() - self._t0
+        self.start_s = None
         with self._lock:
             self._live = _Schedule(self.spec, self.seed)
-            self._pending = []
-        if self.audible:
-            self._open_output()
+        if not (self.audible and self._open_output()):
+            self.start_s = self._started_s + self.lead_in_s
 
     def poll(self) -> list[float]:
         if self._live is None:
             return []
         now = time.perf_counter() - self._t0
+        if self._clock is not None:
+            self._clock.refresh()
+        if self.start_s is None:
+            if now - self._started_s > self.OUTPUT_TIMEOUT_S:
+                self._close_output()
+                self.audio_status = "silent: the audio output never started playing"
+                self.start_s = now + self.lead_in_s
+            return []
         with self._lock:
             return [self.start_s + t for t in self._live.until(now - self.start_s)]
 
     def stop(self) -> None:
-        stream, self._stream = self._stream, None
-        if stream is not None:
-            try:
-                stream.stop()
-                stream.close()
-            except Exception:  # a device that vanished mid-run; closing is best effort
-                pass
+        self._close_output()
         self._live = None
 
     def __enter__(self):
@@ -318,44 +332,57 @@ class Metronome:
 
     # -- the audible click -------------------------------------------------------------------
 
-    def _open_output(self) -> None:
-        from app.audio import AudioUnavailable, clock_offset, open_output
+    def _close_output(self) -> None:
+        stream, self._stream = self._stream, None
+        if stream is not None:
+            try:
+                stream.stop()
+                stream.close()
+            except Exception:  # a device that vanished mid-run; closing is best effort
+                pass
+
+    def _open_output(self) -> bool:
+        from app.audio import AudioUnavailable, OutputClock, open_output
 
         try:
-            stream, sr, name = open_output(self._callback_factory, device=self.device)
-            self._offset = clock_offset(stream)  # perf_counter - stream.time, before any callback
+            stream, sr, name = open_output(self._callback_factory, device=self.device, blocksize=self.OUTPUT_BLOCK)
+            self._clock = OutputClock(stream, sr, self.OUTPUT_BLOCK, self._t0)
             stream.start()
         except AudioUnavailable as e:
             self.audio_status = f"silent: {e}"
-            return
+            return False
         except Exception as e:  # PortAudioError on start: no sound, but the beats still come
             self.audio_status = f"silent: cannot start audio output ({e})"
-            return
+            return False
         self._stream = stream
         self.audio_status = f"clicking on {name} at {sr:g} Hz"
+        return True
 
     def _callback_factory(self, sample_rate: float):
-        """The output callback: each block gets the clicks of the beats that fall in it, placed
-        by the block's DAC time, so the sound is heard at the scheduled times."""
+        """The output callback: each block gets the clicks of the beats that fall in it."""
         wave = click(sample_rate)
         sched = _Schedule(self.spec, self.seed)
-        due: list[float] = []  # beats drawn from the schedule, not yet placed
         tail = np.zeros(wave.size, dtype=np.float32)  # click samples that run past the block
-        tail_n = 0
+        state = {"n": 0, "tail": 0}
 
         def callback(outdata, frames, time_info, status):
-            nonlocal tail_n
+            n = state["n"]
+            state["n"] = n + frames
             buf = np.zeros(frames + wave.size, dtype=np.float32)
-            buf[:tail_n] = tail[:tail_n]
-            # Session time (s after start_s) of the block's first sample at the speaker.
-            t_block = time_info.outputBufferDacTime + self._offset - self._t0 - self.start_s
-            due.extend(sched.until(t_block + frames / sample_rate))
-            for t in due:
-                i = int(round((t - t_block) * sample_rate))
-                if i >= 0:  # a beat due before the block reaches the speaker is too late to sound
+            buf[:state["tail"]] = tail[:state["tail"]]
+            clock = self._clock
+            if clock is not None and clock.update(time_info, n, status):
+                if self.start_s is None:
+                    self.start_s = clock.session_time(n + frames) + self.lead_in_s
+                # Schedule time (s after start_s) of the block's first sample at the speaker.
+                t_block = clock.session_time(n) - self.start_s
+                for t in sched.until(t_block + frames / sample_rate):
+                    i = int(round((t - t_block) * sample_rate))
+                    if i < 0:
+                        self.unsounded += 1  # due before this block reaches the speaker
+                        continue
                     buf[i:i + wave.size] += wave
-            due.clear()
-            tail_n = wave.size
+            state["tail"] = wave.size
             tail[:] = buf[frames:frames + wave.size]
             outdata[:] = buf[:frames, None]
 

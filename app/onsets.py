@@ -8,9 +8,9 @@ session's ``t0``.  The protocol below is that contract; the implementations live
 The detector is log-magnitude spectral flux (Dixon 2006, "Onset detection revisited"; Böck,
 Krebs & Schedl 2012, "Evaluating the online capabilities of onset detection methods"):
 
-    X_k = rfft(hann * x[e_k - frame : e_k]) / (sum(hann) / 2),   e_k = (k + 1) * hop
+    X_k = rfft(hann * x[e_k - frame : e_k]) / (sum(hann) / 2),   e_k = frame + k * hop
     Y_k = log(1 + gamma |X_k|)
-    SF_k = mean over bins of max(0, Y_k - Y_{k-1})
+    SF_k = mean over bins of max(0, Y_k - Y_{k-1}),   k >= 1 (frame 0 is the reference)
 
 A hop k is an onset when SF_k exceeds ``delta + ratio * median(SF over the past median_s)``,
 is the largest value from ``pre_max_s`` before it to ``post_max`` hops after it, and lies at
@@ -21,8 +21,8 @@ fraction of a millisecond of the true start.
 
 Why not a library: aubio's last release is from 2019, it builds only from source and is
 reported broken on newer Pythons; librosa is heavy (numba, scikit-learn, audioread) and its
-``onset_detect`` works on whole signals, not blocks as they arrive; madmom is unmaintained on
-PyPI.  The detector here is ~200 lines of NumPy, streams any block size, and gives exactly
+``onset_detect`` works on whole signals, not blocks as they arrive; madmom's last PyPI release
+is from 2018.  The detector here is ~200 lines of NumPy, streams any block size, and gives exactly
 the same onsets offline (:func:`detect_onsets`) as live.
 """
 
@@ -65,7 +65,8 @@ class OnsetSource(Protocol):
 
 
 def _positive(name, value, *, integer=False, allow_zero=False):
-    ok_type = isinstance(value, (int, np.integer)) if integer else isinstance(value, (int, float, np.integer, np.floating))
+    types = (int, np.integer) if integer else (int, float, np.integer, np.floating)
+    ok_type = isinstance(value, types)
     if isinstance(value, (bool, np.bool_)) or not ok_type or not math.isfinite(value) \
             or value < 0 or (value == 0 and not allow_zero):
         kind = "an integer" if integer else "a number"
@@ -109,7 +110,9 @@ class SpectralFluxDetector:
         # The refinement searches the whole frame: with log compression the flux of a noise
         # burst can peak three hops after it entered the frame, when spectral holes fill in.
         self._search = self.frame
-        self._m = min(max(8, int(round(4e-4 * self.sample_rate))), self.post_max * self.hop)  # needs m samples past the hop
+        # The energy windows of the refinement (~0.4 ms); a split at the frame's end looks m
+        # samples ahead, which the peak picker's look-ahead hop must already hold.
+        self._m = min(max(8, int(round(4e-4 * self.sample_rate))), self.post_max * self.hop)
         self._window = np.hanning(self.frame + 1)[:-1]  # periodic Hann: hops overlap-add flat
         self._scale = 2.0 / self._window.sum()
         self.reset()
@@ -163,7 +166,8 @@ class SpectralFluxDetector:
             n_frames = (self._n_in - self._next_end) // self.hop + 1
             first = self._next_end - self.frame - self._buf_start
             frames = sliding_window_view(self._buf[first:first + (n_frames - 1) * self.hop + self.frame],
-                                         self.frame)[::self.hop]
+                                         self.frame)[::self.hop] if n_frames > 1 else \
+                self._buf[first:first + self.frame][None, :]
             logmag = np.log1p(self.gamma * self._scale * np.abs(np.fft.rfft(frames * self._window, axis=1)))
             if self._prev_logmag is None:
                 # The first full frame is only the reference: what came before the stream is
@@ -196,12 +200,17 @@ class SpectralFluxDetector:
         c = np.arange(max(n_med, n_pre, n_old - post), f.size - post)
         if c.size == 0:
             return []
-        thr = self.delta + self.ratio * np.median(sliding_window_view(f, n_med)[c - n_med], axis=1)
-        before = sliding_window_view(f, n_pre).max(axis=1)[c - n_pre]
-        after = sliding_window_view(f, post).max(axis=1)[c + 1]
-        fc = f[c]
+        if c.size > 4:
+            thr = self.delta + self.ratio * np.median(sliding_window_view(f, n_med)[c - n_med], axis=1)
+            before = sliding_window_view(f, n_pre).max(axis=1)[c - n_pre]
+            after = sliding_window_view(f, post).max(axis=1)[c + 1]
+            fc = f[c]
+            hits = c[(fc > thr) & (fc > before) & (fc >= after)]
+        else:  # the live case, a hop or two per call: slices cost less than window views
+            hits = [k for k in c if f[k] > self.delta + self.ratio * np.median(f[k - n_med:k])
+                    and f[k] > f[k - n_pre:k].max() and f[k] >= f[k + 1:k + 1 + post].max()]
         onsets = []
-        for k in c[(fc > thr) & (fc > before) & (fc >= after)]:
+        for k in hits:
             end = self.frame + (i0 + int(k) + 1) * self.hop
             at = self._refine(end) if self.refine else end - self.hop / 2
             if at - self._last_onset >= self.refractory_s * self.sample_rate:

@@ -265,7 +265,7 @@ class Session:
         self.frame_times: list[float] = []  # per decision: all of it, logging and window included
         self._stop = False
         self._t0 = 0.0
-        self._clock_offset = 0.0
+        self._shift = 0.0  # total re-anchoring of the clock since the sources were started
         self._stim = np.zeros(units.STEPS_PER_DECISION)
         # In real time the scores (FFTs over an 8 s window, a few ms) run on a worker thread so
         # a frame's compute stays short; headless runs score in line, so their logs are exact.
@@ -309,11 +309,12 @@ class Session:
                     behind = p.behind_s
                     if p.resync:
                         self.event(f"compute fell {behind:.2f} s behind real time; clock re-anchored", "WARN")
-                        self._t0 += behind
+                        self._reanchor(behind)
                     elif behind > self.behind_warn_s:
                         self.event(f"behind real time by {behind * 1000:.0f} ms", "WARN")
                     if self.source is not None:
-                        self.queue.push(self.source.poll())
+                        # Sources stamp onsets against the clock zero they were started with.
+                        self.queue.push([t - self._shift for t in self.source.poll()])
                 if self.controls.reset_requested:
                     self.controls.reset_requested = False
                     self._reset_in_place()
@@ -326,7 +327,7 @@ class Session:
                 if self.controls.paused:
                     if self.realtime:
                         time.sleep(units.DECISION_S)
-                        self._t0 += units.DECISION_S  # the session clock stands still while paused
+                        self._reanchor(units.DECISION_S)  # the session clock stands still while paused
                         continue
                 self._decision(t_frame, behind, hint)
         finally:
@@ -337,6 +338,15 @@ class Session:
                 if self._pending_scores is not None and self._pending_scores.done():
                     self.scores = self._pending_scores.result()
         return self
+
+    def _reanchor(self, seconds: float) -> None:
+        """Move the session clock's zero later by ``seconds`` (after a stall or a pause)."""
+        self._t0 += seconds
+        self._shift += seconds
+
+    def to_session_time(self, perf_t: float) -> float:
+        """A ``time.perf_counter()`` value on the session clock (decision j covers [0.1 j, 0.1 (j + 1)))."""
+        return perf_t - self._t0
 
     def _reset_in_place(self) -> None:
         if self.lock is not None:

@@ -79,3 +79,9 @@ class Viewer:
 
     def close(self) -> None:
         self.handle.close()
+        # Let the viewer's render thread finish before the interpreter tears down: exiting
+        # while it still holds its mutex aborts the process (seen under Xvfb).
+        deadline = time.perf_counter() + 5.0
+        while self.handle.is_running() and time.perf_counter() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.1)

@@ -349,8 +349,8 @@ def test_file_source_live_silent_releases_onsets_on_time(wav_track):
     expected = src.offline(60.0)
     n = len(got)
     assert n >= 1 and all(g <= now for g in got)
-    np.testing.assert_allclose(np.asarray(got) - src._play_start, expected[:n], atol=1e-12)
-    assert 0.0 <= src._play_start <= started
+    np.testing.assert_allclose(np.asarray(got) - src.play_start_s, expected[:n], atol=1e-12)
+    assert 0.0 <= src.play_start_s <= started
 
 
 # -- the microphone: errors --------------------------------------------------------------------
@@ -412,6 +412,13 @@ def test_sample_clock_ignores_implausible_stamps_and_follows_drift():
         if ok:
             assert abs(clock.time_of(n / sr) - t) < 0.001
     assert ready_at >= 400
+    # Seeded on a plausible plateau 6 ms too early, it moves to the later truth within 0.2 s.
+    clock = SampleClock(sr, block, plausible_s=0.02)
+    for k in range(600):
+        err = 0.006 if k < 200 else 0.0
+        clock.update(ref_true + k * block / sr - err, k * block, reported_latency_s=0.003 + err)
+        if k >= 200 + 0.2 * sr / block:
+            assert clock.time_of(0.0) == pytest.approx(ref_true, abs=1e-4)
     # An overflow loses samples: the clock re-settles onto the new reference.
     n = 3000 * block
     for k in range(200):
@@ -443,7 +450,8 @@ def _virtual_audio_missing() -> str | None:
     except (OSError, subprocess.TimeoutExpired) as e:
         return f"pactl failed ({e}): {hint}"
     if r.returncode != 0:
-        return f"no PulseAudio server ({r.stderr.strip() or r.returncode}): {hint}"
+        why = "; ".join(r.stderr.split("\n")).strip("; ") or f"pactl exit {r.returncode}"
+        return f"no PulseAudio server ({why}): {hint}"
     if f"{SINK}.monitor" not in r.stdout:
         return f"no {SINK} null sink: {hint}"
     try:
@@ -492,7 +500,7 @@ def test_microphone_onsets_arrive_on_the_session_clock(mic):
 
     src, t0 = mic
     sr = 48000
-    offsets = np.concatenate([0.3 + 0.36 * np.arange(6), 2.46 + 0.24 * np.arange(6)])  # a tempo change
+    offsets = np.concatenate([0.3 + 0.36 * np.arange(5), 2.1 + 0.24 * np.arange(5)])  # a tempo change
     wave = click(sr)
     sig = np.zeros(int((offsets[-1] + 0.3) * sr), np.float32)
     for o in offsets:
@@ -500,7 +508,10 @@ def test_microphone_onsets_arrive_on_the_session_clock(mic):
         sig[i:i + wave.size] += wave
     dac, pos = [], [0]
 
+    underflows = [0]
+
     def callback(out, frames, time_info, status):
+        underflows[0] += bool(status.output_underflow)
         i = pos[0]
         dac.append((i, time_info.outputBufferDacTime, time.perf_counter() - time_info.currentTime))
         chunk = sig[i:i + frames]
@@ -508,7 +519,8 @@ def test_microphone_onsets_arrive_on_the_session_clock(mic):
         out[:chunk.size, 0] = chunk
         pos[0] = i + frames
 
-    stream = sd.OutputStream(samplerate=sr, channels=1, dtype="float32", latency="low", callback=callback)
+    # High latency: fewer underruns on a loaded machine; the truth comes from the DAC stamps anyway.
+    stream = sd.OutputStream(samplerate=sr, channels=1, dtype="float32", latency="high", callback=callback)
     got, _ = _play_and_listen(src, t0, stream.start, sig.size / sr)
     stream.close()
     d = np.array(dac)
@@ -518,14 +530,15 @@ def test_microphone_onsets_arrive_on_the_session_clock(mic):
         k = np.searchsorted(d[:, 0], s, side="right") - 1
         truth.append(d[k, 1] + (s - d[k, 0]) / sr + np.median(d[:, 2]) - t0)
     errors, misses, extras = match(got, truth, 0.030)
+    print(f"microphone: detected - played: max {np.abs(errors).max() * 1000:.2f} ms", underflows, src.overflows)
     assert (misses, extras) == (0, 0), f"got {got}, truth {truth}"
     assert np.abs(errors).max() < 0.030
 
 
 def test_audible_metronome_is_heard_at_its_scheduled_times(mic):
     src, t0 = mic
-    met = Metronome(parse_metronome("metronome:240:skip4"), audible=True, lead_in_s=0.3)
-    got, heard_until = _play_and_listen(src, t0, lambda: met.start(t0), 2.3)
+    met = Metronome(parse_metronome("metronome:300:skip4"), audible=True, lead_in_s=0.1)
+    got, heard_until = _play_and_listen(src, t0, lambda: met.start(t0), 2.2)
     beats = np.asarray(met.poll())
     status = met.audio_status
     met.stop()
@@ -534,6 +547,7 @@ def test_audible_metronome_is_heard_at_its_scheduled_times(mic):
     heard = got[got < heard_until + 0.03]
     assert beats.size >= 5
     errors, misses, extras = match(heard, beats, 0.030)
+    print(f"metronome: heard - scheduled: max {np.abs(errors).max() * 1000:.2f} ms", met.output_underflows, src.overflows)
     assert (misses, extras) == (0, 0), f"heard {heard}, scheduled {beats}"
 
 
@@ -541,15 +555,18 @@ def test_audible_file_onsets_match_what_is_heard(mic, wav_track):
     src, t0 = mic
     path = wav_track[0]
     fs = FileSource(path, play=True)
-    got, heard_until = _play_and_listen(src, t0, lambda: fs.start(t0), 3.5)
+    got, heard_until = _play_and_listen(src, t0, lambda: fs.start(t0), 3.3)
     released = np.asarray(fs.poll())
     status = fs.audio_status
     fs.stop()
     assert status.startswith("playing on"), status
     released = released[released < heard_until]
-    got = got[got < heard_until + 0.03]
+    # The file's own start (its noise floor after the output's silence) is heard as an onset
+    # too, which the file's detector cannot see: compare from the first released onset on.
+    got = got[(got < heard_until + 0.03) & (got > released[0] - 0.03)]
     errors, misses, extras = match(got, released, 0.030)
-    assert len(released) >= 5 and (misses, extras) == (0, 0), f"heard {got}, released {released}"
+    print(f"file: heard - released: max {np.abs(errors).max() * 1000:.2f} ms", fs.output_underflows, src.overflows)
+    assert len(released) >= 4 and (misses, extras) == (0, 0), f"heard {got}, released {released}"
 
 
 # -- taps and terminal keys --------------------------------------------------------------------

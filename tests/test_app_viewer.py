@@ -1,0 +1,88 @@
+"""The MuJoCo window under Xvfb: space-bar taps reach the robot as impulses at their own CPG steps."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+pytestmark = pytest.mark.skipif(shutil.which("Xvfb") is None, reason="needs Xvfb (apt install xvfb)")
+
+
+@pytest.fixture(scope="module")
+def display():
+    disp = ":87"
+    proc = subprocess.Popen(["Xvfb", disp, "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(1.0)
+    if proc.poll() is not None:
+        pytest.skip("Xvfb did not start")
+    yield disp
+    proc.terminate()
+    proc.wait(5)
+
+
+SCRIPT = textwrap.dedent("""
+    import json, math, threading, time
+    import numpy as np
+    from corob import presets, units
+    from corob.body import Body
+    from corob.robot import Robot
+    from app.keyboard import TapSource
+    from app.session import Session
+    from app.viewer import Viewer
+
+    p = presets.load("S5-4")
+    body = Body(p.body)
+    taps = TapSource()
+    viewer = Viewer(body, on_tap=taps.tap, title_lines=["test"])
+
+    class Impulses:
+        def __init__(self): self.steps = []
+        def frame(self, rec, scores, body):
+            self.steps += [rec.frame * units.STEPS_PER_DECISION + k for k in np.flatnonzero(rec.stim)]
+        def event(self, text, level="INFO"): pass
+
+    sink = Impulses()
+    s = Session(Robot(p.cpg, body, p.filter), taps, sinks=[sink, viewer], realtime=True, duration_s=7.0,
+                lock=viewer.lock, resync_s=30.0)  # no re-anchoring: a loaded machine only lags
+    sent = []
+    def press():
+        time.sleep(1.5)              # past the window's start-up, when the clock may re-anchor once
+        for k in range(8):
+            time.sleep(0.23)
+            t = time.perf_counter()
+            sent.append((t, s.to_session_time(t)))
+            viewer._key(32)          # the space bar, through the viewer's key callback
+    threading.Thread(target=press, daemon=True).start()
+    s.run()
+    viewer.close()
+    expect = [int(math.floor(ts / units.STEP_S + 1e-9)) for _, ts in sent]
+    print(json.dumps({"steps": [int(x) for x in sink.steps], "expect": expect, "late": s.queue.late}))
+""")
+
+
+def test_space_bar_taps_arrive_as_impulses_at_their_steps(display):
+    env = {**os.environ, "DISPLAY": display, "MUJOCO_GL": "glfw"}
+    p = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    import json
+
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert out["late"] == 0
+    assert out["steps"] == out["expect"]
+
+
+def test_corob_play_runs_in_a_window(display, tmp_path):
+    """The window path end to end: the viewer opens, the session runs paced, the .rrd is written."""
+    rrd = tmp_path / "window.rrd"
+    env = {**os.environ, "DISPLAY": display, "MUJOCO_GL": "glfw"}
+    p = subprocess.run([sys.executable, "-m", "app.cli", "play", "--preset", "S5-4", "--duration", "2",
+                        "--rrd", str(rrd)], env=env, capture_output=True, text=True, timeout=180)
+    assert p.returncode == 0, p.stderr
+    assert "2.0 s simulated" in p.stderr and rrd.stat().st_size > 10_000
