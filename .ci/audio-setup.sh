@@ -37,7 +37,8 @@ corob_audio_setup() {
     if ! pactl info >/dev/null 2>&1; then
         # Root gets a per-user daemon (with a warning in the log) rather than --system mode,
         # whose clients need group membership; it must never exit when idle between tests.
-        pulseaudio --daemonize=yes --exit-idle-time=-1 --log-target="file:$log" >>"$log" 2>&1 || true
+        pulseaudio --daemonize=yes --exit-idle-time=-1 --high-priority=yes --realtime=yes \
+            --log-target="file:$log" >>"$log" 2>&1 || true
         for i in $(seq 50); do pactl info >/dev/null 2>&1 && break; sleep 0.1; done
         if ! pactl info >/dev/null 2>&1; then
             echo "audio-setup: the PulseAudio daemon did not start (see $log); the microphone test will skip"

@@ -227,6 +227,9 @@ class OutputClock:
         self._clock = SampleClock(sample_rate, block, plausible_s=math.inf)
         self._next_refresh = time.perf_counter() + 1.0
         self.underflows = 0  # blocks the device played before the callback filled them
+        self.stalls = 0  # gaps between callbacks long enough to have starved the device
+        self._last_perf: float | None = None
+        self._stall_s = max(0.1, 8.0 * block / self.sample_rate)
 
     @property
     def ready(self) -> bool:
@@ -236,7 +239,16 @@ class OutputClock:
         """Take a callback's DAC stamp (and its status flags); returns :attr:`ready`."""
         if status is not None and status.output_underflow:
             self.underflows += 1
+        now = time.perf_counter()
+        if self.ready and self._last_perf is not None and now - self._last_perf > self._stall_s:
+            self.stalls += 1
+        self._last_perf = now
         return self._clock.update(time_info.outputBufferDacTime, n_first)
+
+    @property
+    def glitches(self) -> int:
+        """Underflows, stalls and jumps of the DAC timing: times the sound may have come late."""
+        return self.underflows + self.stalls + self._clock.reanchors
 
     def session_time(self, n: int) -> float:
         """Session time (s) at which output sample ``n`` is heard (requires :attr:`ready`)."""
@@ -258,7 +270,8 @@ class MicrophoneSource:
     in Hz (None: the device's); ``hop``, ``frame`` and ``detector``: the
     :class:`~app.onsets.SpectralFluxDetector`'s settings; the stream's block is one hop.
     Raises :class:`AudioInputError` when there is no such input device; ``start()`` raises it
-    when the device cannot be opened.
+    when the device cannot be opened.  Onsets flow once the stamps have settled
+    (:meth:`wait_ready`; about 1.5 to 3 s after ``start()`` on PulseAudio, at once on plain ALSA).
     """
 
     period_hint_s = None
@@ -306,6 +319,7 @@ class MicrophoneSource:
         self.dropped = 0  # onsets before the stamps settled
         self.overflows = 0
         self.clock: SampleClock | None = None
+        self.processed_until_s: float | None = None
 
     # -- OnsetSource ---------------------------------------------------------------------------
 
@@ -372,6 +386,9 @@ class MicrophoneSource:
 
     # -- readiness -----------------------------------------------------------------------------
 
+    # processed_until_s: the session time up to which the input has been analysed (None
+    # before ready); every onset before it, less the detector's latency_s, has been queued.
+
     @property
     def ready(self) -> bool:
         """Whether the stream's ADC stamps have settled and onsets are being delivered."""
@@ -432,12 +449,12 @@ class MicrophoneSource:
                     pass
                 next_offset_check = perf + 1.0
             onsets = det.process(x)
-            if onsets:
-                if not ok:
-                    self.dropped += len(onsets)
-                    continue
-                shift = self._offset - self._t0
-                self._onsets.extend(clock.time_of(t) + shift for t in onsets)
+            if not ok:
+                self.dropped += len(onsets)
+                continue
+            shift = self._offset - self._t0
+            self._onsets.extend(clock.time_of(t) + shift for t in onsets)
+            self.processed_until_s = clock.time_of(n / sr) + shift
 
 
 class FileSource:
@@ -483,6 +500,7 @@ class FileSource:
         self.detector = SpectralFluxDetector(self.sample_rate, **detector)
         self.name = f"file {self.path.name}"
         self._onsets: np.ndarray | None = None
+        self._lock = threading.Lock()
         self._stream = None
         self._clock: OutputClock | None = None
         self.play_start_s: float | None = None
@@ -490,9 +508,9 @@ class FileSource:
         self.audio_status = "off (play=False)" if not self.play else "not started"
 
     @property
-    def output_underflows(self) -> int:
-        """Output blocks played before the callback filled them (the sound then runs late)."""
-        return self._clock.underflows if self._clock is not None else 0
+    def output_glitches(self) -> int:
+        """Output underflows and timing jumps so far (the sound may then run late)."""
+        return self._clock.glitches if self._clock is not None else 0
 
     def onsets(self) -> np.ndarray:
         """All onsets of the file (s from its start), shape (n,): the detector fed block by block."""
@@ -540,8 +558,9 @@ class FileSource:
                 self.play_start_s = now
             return []
         j = int(np.searchsorted(self._onsets, now - self.play_start_s, side="right"))
-        out = (self._onsets[self._released:j] + self.play_start_s).tolist()
-        self._released = max(self._released, j)
+        with self._lock:
+            out = (self._onsets[self._released:j] + self.play_start_s).tolist()
+            self._released = max(self._released, j)
         return out
 
     def stop(self) -> None:

@@ -62,10 +62,11 @@ class TapSource:
         self._last = -float("inf")
 
     def poll(self) -> list[float]:
-        out = []
-        while self._queue:
-            out.append(self._queue.popleft())
-        self._all.extend(out)
+        with self._lock:
+            out = []
+            while self._queue:
+                out.append(self._queue.popleft())
+            self._all.extend(out)
         return out
 
     def stop(self) -> None:
@@ -73,7 +74,8 @@ class TapSource:
 
     def offline(self, duration_s: float) -> np.ndarray:
         self.poll()
-        t = np.asarray(sorted(self._all), dtype=np.float64)
+        with self._lock:
+            t = np.asarray(sorted(self._all), dtype=np.float64)
         return t[(t >= 0) & (t < duration_s)]
 
 

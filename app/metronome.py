@@ -285,9 +285,9 @@ class Metronome:
         self.audio_status = "off (audible=False)" if not self.audible else "not started"
 
     @property
-    def output_underflows(self) -> int:
-        """Output blocks played before the callback filled them (clicks may be lost or late)."""
-        return self._clock.underflows if self._clock is not None else 0
+    def output_glitches(self) -> int:
+        """Output underflows and timing jumps so far (clicks may then be lost or late)."""
+        return self._clock.glitches if self._clock is not None else 0
 
     def offline(self, duration_s: float) -> np.ndarray:
         """The sounding beat times in [0, duration_s), shape (n,), seconds."""

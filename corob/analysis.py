@@ -560,12 +560,13 @@ def entrainment_scores(u, train, t_in_s: float, *, dt_s: float = units.STEP_S,
     sync_t = wavelet_sync(a, t_in_s, dt_s=dt_s)
     sync = float(sync_t[_segment_start(sync_t.shape[0], start_fraction):].mean()) if sync_t.size else 0.0
     onsets = onset_times(tr, dt_s=dt_s)
-    t_from = _segment_start(a.shape[0], start_fraction) * dt_s
-    re = limb_signal(a).real
+    first = _segment_start(a.shape[0], start_fraction)
+    re = limb_signal(a[first:]).real
     plvs, locks = [], []
     for i in range(4):
-        ev = event_times(re[:, i], dt_s=dt_s)
-        ev = ev[ev >= t_from]
+        # Events are found on the analysed segment only: a start transient would otherwise
+        # set the prominence threshold and hide every later step.
+        ev = event_times(re[:, i], dt_s=dt_s, t0_s=first * dt_s)
         plvs.append(phase_locking_value(ev, onsets))
         locks.append(nm_locking(ev, onsets, dt_s=dt_s))
     nm = max(locks, key=lambda lk: lk.index)

@@ -226,6 +226,9 @@ def _cmd_evolve(args) -> int:
         print(f"{args.run}: generation {st.generation + 1}/{st.config.generations} done, "
               f"{st.evaluations} evaluations in {st.wall_s:.0f} s")
         return 0
+    args.body_given = args.body
+    if args.body is None:
+        args.body = "normal"
     common = dict(body=args.body, seed=args.seed, init_files=tuple(args.init or ()))
     for name in ("pop", "gens", "repeats", "partitions", "cxpb"):
         v = getattr(args, name)
@@ -240,8 +243,16 @@ def _cmd_evolve(args) -> int:
 
         if args.cpg is None:
             raise UsageError("the filter stage needs --cpg GENOME (32 alleles) or a preset name")
-        cpg = _cpg_from_arg(args.cpg, args.body)
-        t0 = args.t0
+        cpg, preset = _cpg_from_arg(args.cpg)
+        if preset is not None:
+            # A preset brings its body and its measured natural period, unless overridden.
+            if args.body_given is None:
+                common["body"] = args.body = preset.body
+            elif args.body != preset.body:
+                print(f"corob evolve: note: preset {preset.name} was measured on the {preset.body} body, "
+                      f"evolving on {args.body}", file=sys.stderr)
+        t0 = args.t0 if args.t0 is not None else (preset.t0_s if preset is not None and args.body == preset.body
+                                                  else None)
         if t0 is None:
             t0 = natural_period_s(cpg, Body(args.body))
             if t0 <= 0:
@@ -253,16 +264,15 @@ def _cmd_evolve(args) -> int:
     return 0
 
 
-def _cpg_from_arg(text: str, body: str):
+def _cpg_from_arg(text: str):
+    """(CPG genome, preset or None) from a genome string or a preset name."""
+    from corob import presets
     from corob.genome import CPGGenome, parse_alleles
 
     if any(ch.isdigit() for ch in text) and "," in text:
-        return CPGGenome.from_alleles(parse_alleles(text))
-    try:
-        from corob import presets
-    except ImportError:
-        raise UsageError(f"--cpg {text!r} is neither a genome nor a known preset") from None
-    return presets.load(text).cpg
+        return CPGGenome.from_alleles(parse_alleles(text)), None
+    p = presets.load(text)
+    return p.cpg, p
 
 
 def _cmd_select(args) -> int:
@@ -381,7 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     evs = ev.add_subparsers(dest="stage", required=True)
     for stage in ("cpg", "filter"):
         sp = evs.add_parser(stage, help=f"evolve {stage}s")
-        sp.add_argument("--body", default="normal")
+        sp.add_argument("--body", default=None, help="normal or short (default: the preset's, else normal)")
         sp.add_argument("--seed", type=int, default=1, help="the one seed that decides the run")
         sp.add_argument("--out", required=True, help="run folder (checkpoints, logbook)")
         sp.add_argument("--pop", type=int, default=None)

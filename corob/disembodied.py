@@ -16,7 +16,7 @@ from corob import analysis, units
 from corob.cpg import CPG, initial_cpg_state, pack_cpg, run_batch
 from corob.genome import CPGGenome
 
-__all__ = ["CPGProperties", "cpg_properties"]
+__all__ = ["CPGProperties", "cpg_properties", "FilterScore", "filter_scores"]
 
 #: Burn-in steps before any measurement (MODEL 1.4: 1000 steps = 8.33 s).
 BURN_IN_STEPS = 1000

@@ -23,7 +23,8 @@ from pathlib import Path
 
 from corob.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
 
-__all__ = ["Preset", "PresetError", "search_path", "available", "load", "paper_best_filter", "DEFAULT_NAME"]
+__all__ = ["Preset", "PresetError", "search_path", "available", "load", "default_name", "best_filter_record",
+           "paper_best_filter", "measure", "build_paper_presets", "DEFAULT_NAME"]
 
 #: Marker file content key: the default preset's name is stored in presets/DEFAULT.
 DEFAULT_FILE = "DEFAULT"
