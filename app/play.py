@@ -29,7 +29,8 @@ def add_parser(sub) -> None:
     p.add_argument("--filter", help="its filter genome (62 alleles)")
     p.add_argument("--body", default=None, help="normal or short (default: the preset's)")
     p.add_argument("--input", default="metronome",
-                   help="keyboard | mic[:DEVICE] | FILE | metronome[:BPM[:PATTERN]] (default: metronome)")
+                   help="keyboard | mic[:DEVICE] | FILE | metronome[:BPM[:PATTERN]] (default: metronome); "
+                        "keyboard and mic need real time: a window, or --headless --realtime")
     p.add_argument("--headless", action="store_true", help="no window, no sound: write the .rrd (auto without a display)")
     p.add_argument("--realtime", action="store_true", help="with --headless: pace to the wall clock")
     p.add_argument("--duration", type=float, default=None, help="seconds (default: 20 headless, endless in a window)")
@@ -152,6 +153,8 @@ def run(args) -> int:
     except ValueError as e:
         raise PlayError(str(e)) from None
     robot = Robot(cpg, body, filt)
+    if headless and not args.realtime and (args.input == "keyboard" or args.input.startswith("mic")):
+        raise PlayError(f"--input {args.input} needs real time: a window, or --headless --realtime")
     source = _source(args.input, t0, args.seed, headless=headless)
     if args.stim_window:
         try:
@@ -159,8 +162,6 @@ def run(args) -> int:
         except ValueError:
             raise PlayError(f"--stim-window must be ON:OFF seconds, e.g. 8:16, got {args.stim_window!r}") from None
         source = _Windowed(source, on, off)
-    if headless and args.input == "keyboard" and not args.realtime:
-        raise PlayError("keyboard input needs a window, or --headless --realtime with taps in this terminal")
     duration = args.duration if args.duration is not None else (20.0 if headless else None)
     rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn else None)
     sinks = []
@@ -195,10 +196,13 @@ def run(args) -> int:
         session.lock = viewer.lock
         session.stop_when = lambda: not viewer.running
     elif args.realtime and args.input == "keyboard":
-        from app.keyboard import TerminalTaps
+        from app.keyboard import KeyboardInputError, TerminalTaps
 
-        terminal = TerminalTaps(on_tap=tap, on_key=on_key)
-        terminal.start()
+        try:
+            terminal = TerminalTaps(on_tap=tap, on_key=on_key)
+            terminal.start()
+        except KeyboardInputError as e:
+            raise PlayError(str(e)) from None
     print(f"corob play: {name} on the {body_name} body, input {source.name}"
           + (f", recording {rrd}" if rrd else ""), file=sys.stderr)
     try:

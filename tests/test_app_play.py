@@ -102,6 +102,8 @@ def test_bad_inputs_give_one_line_and_exit_code_2(tmp_path):
         (["--input", str(tmp_path / "missing.wav")], "no such file"),
         (["--input", str(bad)], "notaudio.wav"),
         (["--stim-window", "8-16"], "--stim-window"),
+        (["--input", "mic"], "needs real time"),
+        (["--input", "keyboard"], "needs real time"),
     ]
     for args, message in cases:
         p, _ = _play(args + ["--duration", "1"], tmp_path)

@@ -310,7 +310,9 @@ def _log_row(gen: int, evals: int, fitness: list, wall_s: float) -> dict:
 
 def _progress(state: RunState, rate: float) -> None:
     row = state.logbook[-1]
-    best = "  ".join(f"F{k + 1} {v:7.3f}" for k, v in enumerate(row["max"]))
+    cfg = state.config
+    names = [f"F{k + 1}" for k in range(4)] if cfg.stage == "cpg" else [f"HQ@{r:g}" for r in cfg.ratios]
+    best = "  ".join(f"{n} {v:7.3f}" for n, v in zip(names, row["max"]))
     tty = sys.stderr.isatty()
     last = state.generation + 1 == state.config.generations
     print(f"{chr(13) if tty else ''}gen {state.generation + 1:4d}/{state.config.generations}  {rate:6.1f} eval/s  "
