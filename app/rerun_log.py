@@ -4,12 +4,15 @@ Entity paths (timeline ``sim_time``, seconds of session time; ``frame``, the dec
 
 * ``world/robot/<body>``: the pose of each MuJoCo body per decision; its geoms (boxes,
   capsules, spheres) are logged once, static, as children; ``world/floor`` static.
-* ``joints/target/<joint>``, ``joints/angle/<joint>``: the 12 targets and angles (rad), joint
-  names ``<limb>_<HAA|HFE|KFE>``.
-* ``neurons/cpg/<limb>_<A|B|IN>`` (12) and ``neurons/filter/<j>`` (6): neuron states u, at every
-  CPG step (8.33 ms) for the CPG, per decision for the filter.
+* ``joints/target``, ``joints/angle``: the 12 targets and angles (rad), one series per joint
+  (``<limb>_<HAA|HFE|KFE>``, hip rows first).
+* ``neurons/cpg`` (12 series ``<limb>_<A|B|IN>``) at every CPG step (8.33 ms), and
+  ``neurons/filter`` (6 series) per decision: neuron states u.
 * ``stimulus/impulse`` (0/1) and ``stimulus/filtered`` (I_f), at every CPG step.
-* ``contacts/<limb>`` (0/1) per decision.
+* ``contacts`` (4 series, 0/1) per decision.
+
+Multi-series entities are one ``Scalars`` batch a row: a frame is a handful of log calls, not
+dozens, which keeps logging inside the real-time budget.
 * ``sync/wavelet``, ``sync/plv``, ``sync/nm_index``, ``sync/gait_period_s``,
   ``sync/stim_period_s``: the scores, each time they are computed; ``sync/nm`` text.
 * ``status/compute_ms``, ``status/behind_ms`` per decision; ``log`` a text log of events.
@@ -31,15 +34,13 @@ _NEURONS = [f"{limb}_{n}" for limb in LIMBS for n in ("A", "B", "IN")]
 _SYNC = ("wavelet", "plv", "nm_index", "gait_period_s", "stim_period_s")
 
 #: Every time-series entity path the logger writes (the tests read them back).
-ENTITY_PATHS = (
-    [f"joints/target/{j}" for j in _JOINTS]
-    + [f"joints/angle/{j}" for j in _JOINTS]
-    + [f"neurons/cpg/{n}" for n in _NEURONS]
-    + ["stimulus/impulse", "stimulus/filtered"]
-    + [f"contacts/{limb}" for limb in LIMBS]
-    + [f"sync/{s}" for s in _SYNC]
-    + ["status/compute_ms", "status/behind_ms"]
-)
+#: Every time-series entity path the logger writes, with its number of series (the tests read them back).
+ENTITY_PATHS = {
+    "joints/target": 12, "joints/angle": 12, "neurons/cpg": 12, "neurons/filter": 6,
+    "stimulus/impulse": 1, "stimulus/filtered": 1, "contacts": 4,
+    **{f"sync/{s}": 1 for s in _SYNC},
+    "status/compute_ms": 1, "status/behind_ms": 1,
+}
 
 
 def _rr():
@@ -140,11 +141,9 @@ class RerunLogger:
             else:
                 continue
             rec.log(path, arch, static=True)
-        for series, names in (("joints/target", _JOINTS), ("joints/angle", _JOINTS), ("neurons/cpg", _NEURONS)):
-            for n in names:
-                rec.log(f"{series}/{n}", rr.SeriesLines(names=n), static=True)
-        for i in range(6):
-            rec.log(f"neurons/filter/{i}", rr.SeriesLines(names=f"filter {i}"), static=True)
+        for series, names in (("joints/target", _JOINTS), ("joints/angle", _JOINTS), ("neurons/cpg", _NEURONS),
+                              ("neurons/filter", [f"filter {i}" for i in range(6)]), ("contacts", list(LIMBS))):
+            rec.log(series, rr.SeriesLines(names=names), static=True)
         rec.log("stimulus/impulse", rr.SeriesPoints(names="impulse", markers="circle"), static=True)
         rec.log("stimulus/filtered", rr.SeriesLines(names="I_f"), static=True)
 
@@ -159,15 +158,10 @@ class RerunLogger:
         for b, path in self._bodies:
             q = d.xquat[b]
             rec.log(path, rr.Transform3D(translation=d.xpos[b], quaternion=[q[1], q[2], q[3], q[0]]))
-        for k, n in enumerate(_JOINTS):
-            row, limb = divmod(k, 4)
-            rec.log(f"joints/target/{n}", rr.Scalars(float(rec_.targets_rad[row, limb])))
-            rec.log(f"joints/angle/{n}", rr.Scalars(float(rec_.joints_rad[row, limb])))
-        for i, limb in enumerate(LIMBS):
-            rec.log(f"contacts/{limb}", rr.Scalars(float(rec_.contacts[i])))
-        if rec_.filter_u is not None:
-            for i in range(6):
-                rec.log(f"neurons/filter/{i}", rr.Scalars(float(rec_.filter_u[i])))
+        rec.log("joints/target", rr.Scalars(rec_.targets_rad.ravel()))
+        rec.log("joints/angle", rr.Scalars(rec_.joints_rad.ravel()))
+        rec.log("contacts", rr.Scalars(rec_.contacts.astype(float)))
+        rec.log("neurons/filter", rr.Scalars(rec_.filter_u if rec_.filter_u is not None else np.zeros(6)))
         rec.log("status/compute_ms", rr.Scalars(rec_.compute_s * 1000))
         rec.log("status/behind_ms", rr.Scalars(rec_.behind_s * 1000))
         if scores and rec_.frame % 5 == 4:
@@ -179,8 +173,8 @@ class RerunLogger:
         # Per CPG step: columns, one call per entity for the decision's 12 steps.
         times = rr.TimeColumn("sim_time", duration=rec_.t_s + units.STEP_S * np.arange(1, spd + 1))
         u = rec_.u.reshape(spd, 12)
-        for k, n in enumerate(_NEURONS):
-            rec.send_columns(f"neurons/cpg/{n}", indexes=[times], columns=rr.Scalars.columns(scalars=u[:, k]))
+        rec.send_columns("neurons/cpg", indexes=[times],
+                         columns=rr.Scalars.columns(scalars=u.ravel()).partition([12] * spd))
         rec.send_columns("stimulus/impulse", indexes=[times], columns=rr.Scalars.columns(scalars=rec_.stim))
         rec.send_columns("stimulus/filtered", indexes=[times], columns=rr.Scalars.columns(scalars=rec_.lowpass))
 

@@ -27,15 +27,22 @@ import mujoco
 import numpy as np
 
 import corob.evaluate as ev
+import corob.robot as robot_mod
 from corob import paperdata
 from corob.body import Body, standing_pose
 
 SIM_S = 30.0 + ev.BURN_IN_STEPS * 0.1 / 12
 
 
+_CACHE: dict = {}  # per worker: champions and compiled bodies, built once
+
+
 def _one(name):
-    c = {x.name: x for x in paperdata.champions()}[name]
-    ev.evaluate_cpg_once(c.genome, Body(c.body), 111)
+    if not _CACHE:
+        _CACHE["champs"] = {x.name: x for x in paperdata.champions()}
+    c = _CACHE["champs"][name]
+    body = _CACHE.setdefault(c.body, Body(c.body))
+    ev.evaluate_cpg_once(c.genome, body, 111)
     return name
 
 
@@ -66,11 +73,11 @@ def main():
             t0 = time.perf_counter()
             ev.evaluate_cpg_once(c.genome, body, 111)
             walls.append(time.perf_counter() - t0)
-            ev.mujoco.mj_step = timed
+            robot_mod.mujoco.mj_step = timed
             t0 = time.perf_counter()
             ev.evaluate_cpg_once(c.genome, body, 111)
             total = time.perf_counter() - t0
-            ev.mujoco.mj_step = real_step
+            robot_mod.mujoco.mj_step = real_step
             inside.append(acc[0] / total)
         wall = float(np.median(walls))
         body.reset(*standing_pose(c.genome.body))
@@ -90,7 +97,7 @@ def main():
     print(f"median: {np.median(rates):.0f} simulated s per wall s per core, ratio {np.median(ratios):.2f} "
           "(targets >= 200, >= 0.85)")
     n = os.cpu_count() or 1
-    names = [args.names[i % len(args.names)] for i in range(4 * n)]
+    names = [args.names[i % len(args.names)] for i in range(8 * n)]
     with mp.get_context("spawn").Pool(n) as pool:
         pool.map(_one, names[:n])  # warm every worker
         t0 = time.perf_counter()

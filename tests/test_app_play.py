@@ -39,7 +39,8 @@ def _series(df, entity, component="Scalars:scalars"):
     s = df[["sim_time", col]].dropna()
     t = s["sim_time"]
     t = t.dt.total_seconds().to_numpy() if hasattr(t, "dt") else t.to_numpy(dtype=float)
-    return t, np.array([np.asarray(v)[0] for v in s[col]])
+    rows = np.array([np.asarray(v, dtype=float) for v in s[col]])
+    return t, rows[:, 0] if rows.ndim == 2 and rows.shape[1] == 1 else rows
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +54,9 @@ def metronome_run(tmp_path_factory):
 def test_a_metronome_run_records_every_entity_with_the_right_lengths(metronome_run):
     df, _ = metronome_run
     frames = 60
-    for entity in ENTITY_PATHS:
+    for entity, width in ENTITY_PATHS.items():
         t, v = _series(df, entity)
+        assert (v.shape[1] if v.ndim == 2 else 1) == width, entity
         if entity.startswith(("neurons/cpg", "stimulus/")):
             assert len(v) == frames * units.STEPS_PER_DECISION, entity  # every CPG step
         elif entity.startswith("sync/"):
