@@ -299,6 +299,15 @@ def _cmd_select(args) -> int:
 def _cmd_presets(args) -> int:
     from corob import presets
 
+    if args.from_run:
+        out = presets.search_path()[0] if presets.search_path() else None
+        if out is None:
+            raise UsageError("no presets/ folder found; set COROB_PRESETS to one")
+        written = presets.build_run_presets(args.from_run, out / "corob", filter_gens=args.filter_gens,
+                                            filter_pop=args.filter_pop, repeats=args.repeats, workers=args.workers,
+                                            progress=True)
+        print(f"wrote {len(written)} presets: " + ", ".join(p.stem for p in written))
+        return 0
     if args.build_paper:
         out = presets.search_path()[0] / "paper" if presets.search_path() else None
         if out is None:
@@ -433,6 +442,11 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--build-paper", action="store_true", help="(re)build presets/paper from the paper's data")
     pr.add_argument("--seed", type=int, default=111)
     pr.add_argument("--repeats", type=int, default=5)
+    pr.add_argument("--from-run", default=None, metavar="RUN",
+                    help="make presets from a CPG run's F*_m picks (evolves their filters; upright ones kept)")
+    pr.add_argument("--filter-gens", type=int, default=150)
+    pr.add_argument("--filter-pop", type=int, default=92)
+    pr.add_argument("--workers", type=int, default=None)
     pr.set_defaults(func=_cmd_presets)
 
     d = sub.add_parser("demo", help="the embedded default job: the paper's champions, analysed")

@@ -24,7 +24,7 @@ from pathlib import Path
 from corob.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
 
 __all__ = ["Preset", "PresetError", "search_path", "available", "load", "default_name", "best_filter_record",
-           "paper_best_filter", "measure", "build_paper_presets", "DEFAULT_NAME"]
+           "paper_best_filter", "measure", "build_paper_presets", "build_run_presets", "DEFAULT_NAME"]
 
 #: Marker file content key: the default preset's name is stored in presets/DEFAULT.
 DEFAULT_FILE = "DEFAULT"
@@ -209,4 +209,63 @@ def build_paper_presets(out_dir, *, seed: int = 111, repeats: int = 5, names=Non
                                     "seed": seed, "corob_version": __version__},
                         notes=notes)
         written.append(preset.save(out_dir / f"{c.name}.json"))
+    return written
+
+
+def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: int = 150, seed: int = 1,
+                      repeats: int = 5, workers: int | None = None, min_height: float = UPRIGHT_H,
+                      progress: bool = False) -> list[Path]:
+    """Champions of a corob CPG run as presets: pick, evolve a filter for each pick, keep the upright ones.
+
+    ``run_dir`` is a CPG evolution folder; its ``picks.json`` (``corob select``) is made if
+    missing.  For each F*_m pick: its natural period on the run's body, a filter evolution
+    with the disembodied surrogate (paper settings by default) in ``run_dir/filter-m<M>``,
+    the embodied final re-evaluation of that population (``corob select``), and the best
+    filter upright at every ratio.  A pick is kept as ``out_dir/<run name>-m<M>.json`` when its
+    filter keeps H above ``min_height`` at all five ratios; the others are reported, not saved.
+    """
+    import json as _json
+
+    from corob import __version__
+    from corob.body import Body
+    from corob.evaluate import natural_period_s
+    from corob.evolve import EvolutionConfig, evolve, load_run, resume
+    from corob.evolve.final import PICKS, finalize
+
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    state = load_run(run_dir)
+    body = state.config.body
+    picks_path = run_dir / PICKS
+    picks = _json.loads(picks_path.read_text()) if picks_path.exists() else finalize(run_dir, workers=workers)
+    written = []
+    for pick in picks["picks"]:
+        cpg = CPGGenome.from_alleles(pick["alleles"])
+        t0 = natural_period_s(cpg, Body(body), seed=111)
+        if t0 <= 0:
+            continue  # no natural period: no stimulus period to entrain to
+        fdir = run_dir / f"filter-m{pick['m']}"
+        cfg = EvolutionConfig.paper_filter(cpg=tuple(cpg.alleles), t0_s=t0, body=body, seed=seed, pop=filter_pop,
+                                           generations=filter_gens, surrogate="disembodied")
+        if (fdir / "checkpoint.json").exists():
+            resume(fdir, workers=workers, progress=progress)
+        else:
+            evolve(cfg, fdir, workers=workers, progress=progress)
+        fpicks = finalize(fdir, repeats=repeats, workers=workers)
+        if not fpicks["picks"]:
+            continue
+        best = fpicks["picks"][0]
+        if min(best["H"]) <= min_height:
+            continue
+        filt = FilterGenome.from_alleles(best["alleles"])
+        m = measure(cpg, filt, body, repeats=repeats)
+        preset = Preset(
+            name=f"{run_dir.name}-m{pick['m']}", body=body, cpg=cpg, filter=filt, t0_s=m["t0_s"], gait=m["gait"],
+            fitness=tuple(m["fitness"]), filter_scores=m["filter_scores"], paper=None,
+            provenance={"source": f"corob evolution {run_dir.name}, generation {state.generation + 1}, F*_m pick "
+                                  f"m={pick['m']}; filter: surrogate evolution {fdir.name}",
+                        "command": f"corob presets --from-run {run_dir}", "seed": 111,
+                        "cpg_run_seed": state.config.seed, "filter_run_seed": seed,
+                        "corob_version": __version__},
+            notes=f"Evolved in corob's {body} body ({state.config.pop} x {state.generation + 1} generations).")
+        written.append(preset.save(out_dir / f"{preset.name}.json"))
     return written

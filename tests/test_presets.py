@@ -85,3 +85,21 @@ def test_a_preset_never_drifts_from_the_code(name, bodies):
         # Within the spread of the five recorded runs (one run here, with its own seeds).
         assert min(q_runs) - 1e-9 <= fr.q[k] <= max(q_runs) + 1e-9
         assert min(h_runs) - 0.02 <= fr.height[k] <= max(h_runs) + 0.02
+
+
+def test_a_corob_run_becomes_presets_of_its_upright_champions(tmp_path):
+    """The whole pipeline at a tiny size: CPG run -> F*_m picks -> surrogate filter evolution -> embodied check."""
+    from corob.evolve import EvolutionConfig, evolve
+
+    seed_file = str(paperdata.path("nsga_unity_t4_g200_5_final.txt"))
+    run = tmp_path / "cpg-tiny"
+    evolve(EvolutionConfig(pop=8, generations=1, repeats=1, seed=2, init_files=(seed_file,)), run, workers=1,
+           progress=False)
+    written = presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1)
+    picks = json.loads((run / "picks.json").read_text())["picks"]
+    assert picks and len(written) <= len(picks)
+    for path in written:
+        p = presets.Preset.from_json(json.loads(path.read_text()), path)
+        assert p.body == "normal" and p.filter is not None and p.t0_s > 0
+        assert min(p.filter_scores["H"]) > 0.75  # only upright champions are kept
+        assert "corob evolution cpg-tiny" in p.provenance["source"]
