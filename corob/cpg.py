@@ -28,7 +28,8 @@ from numba import njit
 
 from corob import units
 from corob.filter import FILTER_PACK_SIZE, N_FILTER, as_filter_genome, initial_filter_state, pack_filter
-from corob.genome import IMPULSE_HEIGHT, CPGGenome, CPGParams, GenomeError
+from corob.genome import (FILTER_A, FILTER_B, FILTER_GAMMA, FILTER_KAPPA, FILTER_THRESHOLD, FILTER_U0,
+                          IMPULSE_HEIGHT, CPGGenome, CPGParams, GenomeError)
 from corob.neuron import du_dtau, dv_dtau, gate, relu
 
 __all__ = [
@@ -58,6 +59,8 @@ _DT = units.DT_CU  # numba freezes module floats into the kernels as constants
 # Fused multiply-add only: 1.4x faster population steps, results change in the last bits,
 # and no flag that assumes away NaN or inf (a diverging network must show up).
 _FASTMATH = {"contract"}
+# The filter's fixed neuron parameters (MODEL 3), frozen into the kernel like _DT.
+_FA, _FB, _FGAM, _FKAP, _FU0, _FTH = FILTER_A, FILTER_B, FILTER_GAMMA, FILTER_KAPPA, FILTER_U0, FILTER_THRESHOLD
 
 
 def pack_cpg(params: CPGParams) -> np.ndarray:
@@ -180,17 +183,17 @@ def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, u
                 for b in range(nb):
                     coup = _dot6(fp[w, b], fp[w + 1, b], fp[w + 2, b], fp[w + 3, b], fp[w + 4, b], fp[w + 5, b],
                                  fh[0, b], fh[1, b], fh[2, b], fh[3, b], fh[4, b], fh[5, b])
-                    fu[j, b], fv[j, b] = _update(fu[j, b], fv[j, b], 0.0, 0.0, 0.0, 2.0, 4.0, 1.0, fp[2, b],
-                                                 0.0, 0.0, 0.0, 0.3, 0.03, 0.0, coup, fp[3 + j, b] * lp[b],
+                    fu[j, b], fv[j, b] = _update(fu[j, b], fv[j, b], 0.0, 0.0, 0.0, _FA, _FKAP, _FU0, fp[2, b],
+                                                 0.0, 0.0, 0.0, _FB, _FGAM, 0.0, coup, fp[3 + j, b] * lp[b],
                                                  0.0, dt)
             if coupled:
                 for i in range(4):
                     m = 45 + 6 * i
                     for b in range(nb):
                         z_in[i, b] = _dot6(fp[m, b], fp[m + 1, b], fp[m + 2, b], fp[m + 3, b], fp[m + 4, b],
-                                           fp[m + 5, b], relu(fu[0, b] - 0.15), relu(fu[1, b] - 0.15),
-                                           relu(fu[2, b] - 0.15), relu(fu[3, b] - 0.15), relu(fu[4, b] - 0.15),
-                                           relu(fu[5, b] - 0.15))
+                                           fp[m + 5, b], relu(fu[0, b] - _FTH), relu(fu[1, b] - _FTH),
+                                           relu(fu[2, b] - _FTH), relu(fu[3, b] - _FTH), relu(fu[4, b] - _FTH),
+                                           relu(fu[5, b] - _FTH))
         if single:
             b = 0
             for r in range(12):
