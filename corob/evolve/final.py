@@ -55,16 +55,23 @@ def _reeval_filter(task):
 
 
 def finalize(out, *, repeats: int | None = None, seed: int = 111, workers: int | None = None,
-             backend: str = "processes", address: str | None = None) -> dict:
+             backend: str = "processes", address: str | None = None, top: int | None = None) -> dict:
     """Re-evaluate the unique genomes of a run's population and pick from them.
 
-    Writes ``final.json`` (every unique genome with its re-evaluated scores) and
-    ``picks.json`` in the run folder; returns the picks document.
+    Writes ``final.json`` (every unique genome re-evaluated, or the ``top`` best by their
+    mean evolution fitness) and ``picks.json`` in the run folder; returns the picks document.
+    A filter run evolved with the disembodied surrogate re-scores its 20 best embodied unless
+    ``top`` says otherwise (the surrogate's ranking holds up embodied, benchmarks/filter_surrogate.py).
     """
     out = Path(out)
     state = load_run(out)
     cfg = state.config
-    genomes, _ = unique_genomes(state.population, state.fitness)
+    genomes, fits = unique_genomes(state.population, state.fitness)
+    if top is None and cfg.stage == "filter" and cfg.surrogate == "disembodied":
+        top = 20
+    if top is not None:
+        order = sorted(range(len(genomes)), key=lambda i: -sum(fits[i]) / len(fits[i]))[:top]
+        genomes = [genomes[i] for i in order]
     cj = cfg.to_json()
     if repeats is None:
         repeats = 15 if cfg.stage == "cpg" else 5
