@@ -274,7 +274,8 @@ class Metronome:
         self.lead_in_s = float(lead_in_s)
         self.device = device
         self.name = " ".join([f"metronome {spec.bpm:g} bpm"] + spec.items())
-        self.period_hint_s = spec.period_s
+        # A ramp has no one period: the live scores then estimate it from the beats.
+        self.period_hint_s = None if spec.ramp_to_bpm is not None else spec.period_s
         self._lock = threading.Lock()
         self._live: _Schedule | None = None
         self._stream = None

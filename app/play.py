@@ -7,7 +7,6 @@ Inputs (``--input``): ``keyboard`` (space bar in the viewer, or in the terminal)
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
@@ -48,6 +47,8 @@ def _robot_spec(args):
     from corob import presets
     from corob.genome import CPGGenome, FilterGenome, parse_alleles
 
+    if args.filter and not args.genome:
+        raise PlayError("--filter needs --genome (a preset brings its own filter)")
     if args.genome:
         cpg = CPGGenome.from_alleles(parse_alleles(args.genome))
         filt = FilterGenome.from_alleles(parse_alleles(args.filter)) if args.filter else None
@@ -108,7 +109,10 @@ class _Windowed:
         self.source, self.on, self.off = source, on, off
         self.name = f"{source.name} from {on:g} s to {off:g} s"
         self.period_hint_s = getattr(source, "period_hint_s", None)
-        self.latency_s = getattr(source, "latency_s", 0.0)
+
+    @property
+    def latency_s(self) -> float:
+        return getattr(self.source, "latency_s", 0.0)
 
     def _keep(self, times):
         import numpy as np
@@ -130,6 +134,7 @@ class _Windowed:
 
 
 def run(args) -> int:
+    from corob import units
     from corob.body import Body
     from corob.robot import Robot
 
@@ -190,8 +195,13 @@ def run(args) -> int:
             session.event(msg)
 
     if not headless:
-        viewer = Viewer(body, on_tap=tap, on_key=on_key,
-                        title_lines=[f"corob: {name} ({body_name})", f"input: {source.name}"])
+        try:
+            viewer = Viewer(body, on_tap=tap, on_key=on_key,
+                            title_lines=[f"corob: {name} ({body_name})", f"input: {source.name}"])
+        except RuntimeError:
+            if logger is not None:
+                logger.close()
+            raise
         sinks.append(viewer)
         session.lock = viewer.lock
         session.stop_when = lambda: not viewer.running
@@ -220,7 +230,7 @@ def run(args) -> int:
     if ct:
         import numpy as np
 
-        print(f"corob play: {session.frame / 10:.1f} s simulated; compute per 0.1 s frame median "
+        print(f"corob play: {session.frame * units.DECISION_S:.1f} s simulated; compute per 0.1 s frame median "
               f"{np.median(ct) * 1000:.2f} ms, 99th percentile {np.percentile(ct, 99) * 1000:.2f} ms; "
               f"{session.queue.total} onsets ({session.queue.late} late); last scores "
               f"{ {k: (round(v, 3) if isinstance(v, float) else v) for k, v in session.scores.items()} }",

@@ -33,7 +33,6 @@ _JOINTS = [f"{limb}_{j}" for j in ("HAA", "HFE", "KFE") for limb in LIMBS]  # ro
 _NEURONS = [f"{limb}_{n}" for limb in LIMBS for n in ("A", "B", "IN")]
 _SYNC = ("wavelet", "plv", "nm_index", "gait_period_s", "stim_period_s")
 
-#: Every time-series entity path the logger writes (the tests read them back).
 #: Every time-series entity path the logger writes, with its number of series (the tests read them back).
 ENTITY_PATHS = {
     "joints/target": 12, "joints/angle": 12, "neurons/cpg": 12, "neurons/filter": 6,

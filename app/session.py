@@ -113,6 +113,10 @@ class ImpulseQueue:
                 self.total += 1
         self._pending.sort()
 
+    def shift(self, seconds: float) -> None:
+        """Move every waiting onset by ``seconds``."""
+        self._pending = [t + seconds for t in self._pending]
+
     def take(self, frame: int, out: np.ndarray) -> list[float]:
         """Fill ``out`` (12,) with the impulses of decision ``frame``; returns the onset times used.
 
@@ -193,7 +197,7 @@ class SyncTracker:
         u = self.window()
         n = len(u)
         out = {"gait_period_s": 0.0, "sync": 0.0, "plv": 0.0, "nm": "", "nm_index": 0.0, "stim_period_s": 0.0}
-        if n < 240:
+        if n < units.s_to_steps(2.0):  # too little gait to measure yet
             return out
         t0 = self.t_end - units.steps_to_s(n)
         out["gait_period_s"] = units.steps_to_s(analysis.period_steps(u))
@@ -286,14 +290,15 @@ class Session:
 
     def run(self) -> "Session":
         """Run until the duration is reached, ``stop()`` is called or a sink asks to stop."""
-        latency = float(getattr(self.source, "latency_s", 0.0) or 0.0)
-        self.reset()
+        self._reset_in_place(announce=False)
         self._t0 = time.perf_counter()
         if self.source is not None:
             if self.realtime:
                 self.source.start(self._t0)
             else:
                 self.queue.push(self.source.offline(self.duration_s or 60.0))
+        # Read after start(): an audio input knows its real stream latency only once it is open.
+        latency = float(getattr(self.source, "latency_s", 0.0) or 0.0)
         hint = getattr(self.source, "period_hint_s", None)
         spd = units.STEPS_PER_DECISION
         try:
@@ -312,7 +317,7 @@ class Session:
                         self._reanchor(behind)
                     elif behind > self.behind_warn_s:
                         self.event(f"behind real time by {behind * 1000:.0f} ms", "WARN")
-                    if self.source is not None:
+                    if self.source is not None and not self.controls.paused:
                         # Sources stamp onsets against the clock zero they were started with.
                         self.queue.push([t - self._shift for t in self.source.poll()])
                 if self.controls.reset_requested:
@@ -326,6 +331,8 @@ class Session:
                         self.event(f"preset {name}")
                 if self.controls.paused:
                     if self.realtime:
+                        if self.source is not None:
+                            self.source.poll()  # beats during a pause are dropped, not replayed at once
                         time.sleep(units.DECISION_S)
                         self._reanchor(units.DECISION_S)  # the session clock stands still while paused
                         continue
@@ -340,21 +347,28 @@ class Session:
         return self
 
     def _reanchor(self, seconds: float) -> None:
-        """Move the session clock's zero later by ``seconds`` (after a stall or a pause)."""
+        """Move the session clock's zero later by ``seconds`` (after a stall or a pause).
+
+        Onsets already queued were placed against the old zero: they move with it.
+        """
         self._t0 += seconds
         self._shift += seconds
+        self.queue.shift(-seconds)
 
     def to_session_time(self, perf_t: float) -> float:
         """A ``time.perf_counter()`` value on the session clock (decision j covers [0.1 j, 0.1 (j + 1)))."""
         return perf_t - self._t0
 
-    def _reset_in_place(self) -> None:
+    def _reset_in_place(self, announce: bool = True) -> None:
+        """Reset the robot (under the viewer's lock: its render thread reads MjData) and the live scores."""
         if self.lock is not None:
             with self.lock():
                 self.reset()
         else:
             self.reset()
-        self.event("reset")
+        self.tracker = SyncTracker(self.tracker.window_steps * units.STEP_S)
+        if announce:
+            self.event("reset")
 
     def _decision(self, t_frame: float, behind: float, hint) -> None:
         c0 = time.perf_counter()

@@ -25,9 +25,9 @@ Frames and signs (MODEL 11, items 4 and 5), stated once here:
 * One action unit is 90 degrees (:func:`corob.units.action_to_rad`).
 
 Control rate against physics rate: one 0.1 s decision is ``Body.substeps`` physics steps
-(checked to be a whole number).  The controller runs its 12 CPG steps, then sets the joint
-targets with :meth:`Body.set_targets`, then calls ``step(body.substeps)``; the targets are
-held constant over the decision, as the reference's Unity actions were.
+(checked to be a whole number).  The controller (:class:`corob.robot.Robot`) runs its 12 CPG
+steps, then moves the joint targets from the old command to the new one in a few equal steps
+across the decision's physics steps (:meth:`Body.set_targets` between ``mj_step`` calls).
 """
 
 from __future__ import annotations

@@ -24,10 +24,15 @@ def _cmd_cpg_props(args) -> int:
     from corob.genome import read_genome_file
 
     f = read_genome_file(args.path)
-    cpgs = [r for r in f.records if r.kind == "cpg"]
-    if not cpgs:
-        raise UsageError(f"{args.path}: no CPG genomes (32 alleles) in this file; it holds filter genomes")
-    props = cpg_properties([r.alleles for r in cpgs], i_dc=args.i_dc, seed=args.seed, burn_in=args.burn_in,
+    alleles = [r.alleles for r in f.records if r.kind == "cpg"]
+    if not alleles:
+        if f.cpg_genome is None:
+            raise UsageError(f"{args.path}: no CPG genomes (32 alleles) in this file; it holds filter genomes")
+        # A filter-evolution file: its CPG is in the header.
+        print(f"corob cpg-props: {args.path} holds filter genomes; measuring the CPG of its header",
+              file=sys.stderr)
+        alleles = [f.cpg_genome.alleles]
+    props = cpg_properties(alleles, i_dc=args.i_dc, seed=args.seed, burn_in=args.burn_in,
                            steps=args.steps, max_lag=args.max_lag)
     for p in props:
         if args.json:
@@ -56,7 +61,7 @@ def _champions_embodied(champs, args) -> int:
             recorded[key] = {tuple(r.alleles): r.fitness for r in paperdata.evolution_final(c.body, c.run).records}
         b = bodies.setdefault(c.body, Body(c.body))
         res = evaluate_cpg(c.genome, b, seed=args.seed, repeats=args.repeats)
-        ev = sorted(res.evaluations, key=lambda e: e.fitness[3])[len(res.evaluations) // 2]
+        ev = res.median_evaluation
         dis = cpg_properties([c.genome], i_dc=0.5, seed=args.seed)[0]
         upright = bool(ev.stages) and all(s.height > 0.75 for s in ev.stages)
         rows.append({"name": c.name, "body": c.body, "F": [round(x, 3) for x in res.fitness],
@@ -149,12 +154,13 @@ def _cmd_evaluate(args) -> int:
     from corob.evaluate import evaluate_cpg, evaluate_filter, natural_period_s
 
     cpg, filt = _genomes(args)
+    ratios = _ratios(args.ratios)
     body = Body(args.body)
     res = evaluate_cpg(cpg, body, seed=args.seed, repeats=args.repeats, theta_c_amplitude=args.theta_c)
     out = {"genome": str(cpg), "body": args.body, "seed": args.seed, "repeats": args.repeats,
            "F": list(res.fitness)}
     ev = res.evaluations
-    med = sorted(ev, key=lambda e: e.fitness[3])[len(ev) // 2]
+    med = res.median_evaluation
     out["stages"] = [vars(s) for s in med.stages]
     out.update(period_s=med.period_s, corrmax=med.corrmax, corrind=med.corrind, gait=med.gait,
                unstable=[e.unstable for e in ev if e.unstable])
@@ -162,7 +168,7 @@ def _cmd_evaluate(args) -> int:
         t0 = args.t0 if args.t0 is not None else natural_period_s(cpg, body, seed=args.seed)
         if t0 <= 0:
             raise UsageError("this CPG has no natural period on this body, so a stimulus period cannot be set")
-        fr = evaluate_filter(cpg, filt, body, t0_s=t0, ratios=_ratios(args.ratios), seed=args.seed,
+        fr = evaluate_filter(cpg, filt, body, t0_s=t0, ratios=ratios, seed=args.seed,
                              repeats=args.filter_repeats, jitter=args.jitter)
         out["filter"] = {"genome": str(filt), "t0_s": t0, "sigma0": fr.sigma0, "ratios": list(fr.ratios),
                          "H": list(fr.height), "T_out_s": list(fr.t_out_s), "Q": list(fr.q), "HQ": list(fr.hq)}
@@ -196,6 +202,8 @@ def _cmd_render(args) -> int:
     from corob.video import record_video
 
     cpg, filt = _genomes(args)
+    if args.ratio is not None and filt is None:
+        raise UsageError("--ratio needs --filter: only a filter hears the stimulus")
     body = Body(args.body)
     frames = int(round(args.duration / units.DECISION_S))
     if args.schedule == "cpg":
@@ -208,12 +216,13 @@ def _cmd_render(args) -> int:
         t0 = args.t0 if args.t0 is not None else natural_period_s(cpg, body, seed=args.seed)
         p = stimulus_period_steps(args.ratio, t0)
         stim = impulse_train(p, frames * units.STEPS_PER_DECISION, skip_every=args.skip_every)
-        on0, on1 = (int(round(x / units.STEP_S)) for x in (args.stim_on, args.stim_off or args.duration))
+        off = args.stim_off if args.stim_off is not None else frames * units.DECISION_S
+        on0, on1 = (int(round(x / units.STEP_S)) for x in (args.stim_on, off))
         stim[:on0] = 0.0
         stim[on1:] = 0.0
     path, r = record_video(cpg, body, sched, args.out, seed=args.seed, filter=filt, stimulus=stim, fps=args.fps,
                            width=args.width, height=args.height)
-    print(f"wrote {path} ({r.frames / 10:.1f} s simulated{', unstable: ' + r.unstable if r.unstable else ''})")
+    print(f"wrote {path} ({r.frames * units.DECISION_S:.1f} s simulated{', unstable: ' + r.unstable if r.unstable else ''})")
     return 0
 
 
@@ -239,7 +248,6 @@ def _cmd_evolve(args) -> int:
     else:
         from corob.body import Body
         from corob.evaluate import natural_period_s
-        from corob.genome import CPGGenome, parse_alleles
 
         if args.cpg is None:
             raise UsageError("the filter stage needs --cpg GENOME (32 alleles) or a preset name")
@@ -463,7 +471,7 @@ def dispatch(args, extra_errors=()) -> int:
     """Run a parsed command; user errors become one line on stderr and exit status 2."""
     try:
         return args.func(args)
-    except (GenomeError, UsageError, ValueError, FileNotFoundError, RuntimeError, *extra_errors) as e:
+    except (GenomeError, UsageError, ValueError, OSError, RuntimeError, *extra_errors) as e:
         # EvolutionError, GenomeError and PresetError are ValueErrors too.
         print(f"corob {args.command}: error: {e}", file=sys.stderr)
         return 2

@@ -30,7 +30,7 @@ from corob import units
 from corob.filter import FILTER_PACK_SIZE, N_FILTER, as_filter_genome, initial_filter_state, pack_filter
 from corob.genome import (FILTER_A, FILTER_B, FILTER_GAMMA, FILTER_KAPPA, FILTER_THRESHOLD, FILTER_U0,
                           IMPULSE_HEIGHT, CPGGenome, CPGParams, GenomeError)
-from corob.neuron import du_dtau, dv_dtau, gate, relu
+from corob.neuron import du_dtau, dv_dtau, relu
 
 __all__ = [
     "N_LIMBS",
@@ -43,10 +43,13 @@ __all__ = [
     "run_batch",
     "BatchResult",
     "Stepper",
+    "BURN_IN_STEPS",
 ]
 
 N_LIMBS = 4
 N_NEURONS = 3  # A, B, IN
+#: CPG steps of burn-in before anything is measured or the body moves (MODEL 1.4: 8.33 s).
+BURN_IN_STEPS = 1000
 N_UNITS = N_LIMBS * N_NEURONS
 
 # Packed layout of one CPG for the kernels:

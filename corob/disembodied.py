@@ -13,13 +13,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from corob import analysis, units
-from corob.cpg import CPG, initial_cpg_state, pack_cpg, run_batch
+from corob.cpg import BURN_IN_STEPS, initial_cpg_state, pack_cpg, run_batch
 from corob.genome import CPGGenome
 
 __all__ = ["CPGProperties", "cpg_properties", "FilterScore", "filter_scores"]
 
-#: Burn-in steps before any measurement (MODEL 1.4: 1000 steps = 8.33 s).
-BURN_IN_STEPS = 1000
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ import numpy as np
 from corob import analysis, units
 from corob.body import Body
 from corob.cpg import CPG
-from corob.robot import BURN_IN_STEPS, RAMP_FRAMES, Robot
+from corob.robot import RAMP_FRAMES, Robot
 from corob.stimulus import impulse_train, stimulus_period_steps
 
 __all__ = [
@@ -50,6 +50,8 @@ __all__ = [
 #: physical run scores (the paper's worst recorded were -6.5, -54, -5.2, 2.6), yet finite,
 #: so NSGA-III's normalisation stays finite.
 UNSTABLE_FITNESS = (-10.0, -60.0, -10.0, 0.0)
+#: "Upright": the mean normalised height above this (MODEL 6.3, 5).
+UPRIGHT_H = 0.75
 #: Stimulus period ratios of the filter evolution and of the final evaluation (MODEL 5).
 FILTER_RATIOS = (0.618, 1.0, 1.618)
 FILTER_RATIOS_FINAL = (0.618, 0.786, 1.0, 1.272, 1.618)
@@ -293,6 +295,11 @@ class CPGResult:
     fitness: tuple
     evaluations: tuple = field(repr=False)
     body: str = "normal"
+
+    @property
+    def median_evaluation(self) -> CPGEvaluation:
+        """The evaluation with the median F4 (its stages and gait stand for the result's)."""
+        return sorted(self.evaluations, key=lambda e: e.fitness[3])[len(self.evaluations) // 2]
 
     def as_dict(self) -> dict:
         return {"fitness": list(self.fitness), "body": self.body,

@@ -147,18 +147,19 @@ def paper_best_filter(final3_path) -> tuple[tuple, tuple] | None:
     return None if best is None else (best[1].alleles, best[1].fitness)
 
 def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_repeats: int = 3,
-            ratios=(0.618, 0.786, 1.0, 1.272, 1.618)) -> dict:
+            ratios=None) -> dict:
     """corob's own figures of a CPG (and filter) on a body: T0, gait, F1..F4, and H, T_out, Q per ratio."""
     import numpy as np
 
     from corob import __version__
     from corob.body import Body
-    from corob.evaluate import evaluate_cpg, evaluate_filter, natural_period_s
+    from corob.evaluate import FILTER_RATIOS_FINAL, evaluate_cpg, evaluate_filter, natural_period_s
 
+    ratios = FILTER_RATIOS_FINAL if ratios is None else ratios
     b = Body(body)
     t0 = natural_period_s(cpg, b, seed=seed)
     res = evaluate_cpg(cpg, b, seed=seed, repeats=cpg_repeats)
-    ev = sorted(res.evaluations, key=lambda e: e.fitness[3])[len(res.evaluations) // 2]
+    ev = res.median_evaluation
     out = {"t0_s": t0, "gait": ev.gait, "fitness": list(res.fitness), "filter_scores": None,
            "corob_version": __version__}
     if filter is not None and t0 > 0:
@@ -224,8 +225,6 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
     filter upright at every ratio.  A pick is kept as ``out_dir/<run name>-m<M>.json`` when its
     filter keeps H above ``min_height`` at all five ratios; the others are reported, not saved.
     """
-    import json as _json
-
     from corob import __version__
     from corob.body import Body
     from corob.evaluate import natural_period_s
@@ -236,7 +235,7 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
     state = load_run(run_dir)
     body = state.config.body
     picks_path = run_dir / PICKS
-    picks = _json.loads(picks_path.read_text()) if picks_path.exists() else finalize(run_dir, workers=workers)
+    picks = json.loads(picks_path.read_text()) if picks_path.exists() else finalize(run_dir, workers=workers)
     written = []
     for pick in picks["picks"]:
         cpg = CPGGenome.from_alleles(pick["alleles"])
@@ -244,11 +243,11 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
         if t0 <= 0:
             continue  # no natural period: no stimulus period to entrain to
         fdir = run_dir / f"filter-m{pick['m']}"
-        cfg = EvolutionConfig.paper_filter(cpg=tuple(cpg.alleles), t0_s=t0, body=body, seed=seed, pop=filter_pop,
-                                           generations=filter_gens, surrogate="disembodied")
         if (fdir / "checkpoint.json").exists():
             resume(fdir, workers=workers, progress=progress)
         else:
+            cfg = EvolutionConfig.paper_filter(cpg=tuple(cpg.alleles), t0_s=t0, body=body, seed=seed,
+                                               pop=filter_pop, generations=filter_gens, surrogate="disembodied")
             evolve(cfg, fdir, workers=workers, progress=progress)
         fpicks = finalize(fdir, repeats=repeats, workers=workers)
         if not fpicks["picks"]:

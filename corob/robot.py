@@ -28,14 +28,13 @@ from numba import njit
 
 from corob import units
 from corob.body import Body, standing_pose
-from corob.cpg import CPG, _run
+from corob.cpg import BURN_IN_STEPS, CPG, _run
 
 __all__ = ["Robot", "RAMP_FRAMES", "BURN_IN_STEPS"]
 
 #: Frames of the amplitude ramp at the start of a run (MODEL 2.2: ramp = j / 20).
 RAMP_FRAMES = 20
-#: CPG steps of burn-in before the first frame (MODEL 1.4).
-BURN_IN_STEPS = 1000
+_RAD_PER_UNIT = units.RAD_PER_ACTION_UNIT  # frozen into the kernel like cpg._DT
 #: Signs of the tilt feedback per limb, CPG order (MODEL 2.4): R +1 on the left, F +1 on the hind limbs.
 _R = np.array([1.0, -1.0, 1.0, -1.0])
 _F = np.array([1.0, 1.0, -1.0, -1.0])
@@ -70,7 +69,7 @@ def _decide(xmat, gains, u, v, cp, fu, fv, lp, fp, has_filter, idc, stim, fb, tr
             x = 2.0 * amp[k] * delta
             s0 = 1.0 / (1.0 + math.exp(-x)) - 0.5
             cmd = 2.0 * ramp * s0 + zero[k] + (theta_c if k == 0 else 0.0)
-            out_rad[4 * k + i] = cmd * (math.pi / 2.0)
+            out_rad[4 * k + i] = cmd * _RAD_PER_UNIT
     return side, front
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from corob import units
 from corob.body import Body, make_renderer
 from corob.evaluate import Schedule, rollout
 
@@ -59,9 +60,10 @@ def write_frames(frames: list, out, fps: float) -> Path:
 def record_video(genome, body: Body, schedule: Schedule, out, *, seed: int = 111, filter=None, stimulus=None,
                  fps: int = 20, width: int = 640, height: int = 480, filter_seed=None):
     """Run a rollout, render it from the tracking camera at ``fps``, write ``out``; returns (path, rollout)."""
-    per_frame = body.substeps * 10 // fps  # physics steps between video frames (0.1 s = 10 fps units)
-    if per_frame < 1 or (body.substeps * 10) % fps:
-        raise ValueError(f"fps must divide {body.substeps * 10} (physics steps per second), got {fps}")
+    steps_per_s = int(round(body.substeps / units.DECISION_S))
+    per_frame = steps_per_s // fps  # physics steps between video frames
+    if per_frame < 1 or steps_per_s % fps:
+        raise ValueError(f"fps must divide {steps_per_s} (physics steps per second), got {fps}")
     renderer, render = make_renderer(body, width, height)
     frames = []
     try:

@@ -138,10 +138,13 @@ def test_cpg_props_of_a_filter_file_is_an_error(capsys, tmp_path):
     assert_one_line_error(*run_cli(capsys, "cpg-props", p), str(p), "filter")
 
 
-def test_cpg_props_on_a_paper_file(capsys):
+def test_cpg_props_on_a_filter_evolution_file_measures_its_header_cpg(capsys):
     from corob import paperdata
     p = paperdata.path("unity_run1_brain1.txt")  # filter evolution: 92 filters, the CPG only in the header
-    assert_one_line_error(*run_cli(capsys, "cpg-props", p), "no CPG genomes")
+    rc, out, err = run_cli(capsys, "cpg-props", p, "--json")
+    assert rc == 0 and "header" in err
+    rows = [json.loads(line) for line in out.strip().splitlines()]
+    assert len(rows) == 1 and rows[0]["genome"] == ",".join(map(str, N11))
 
 
 @pytest.mark.parametrize("content, where", [

@@ -95,6 +95,8 @@ class EvolutionConfig:
         if self.surrogate not in (None, "disembodied"):
             raise EvolutionError(f"surrogate must be None or 'disembodied', got {self.surrogate!r}")
         if self.stage == "filter":
+            if len(self.ratios) != 3:
+                raise EvolutionError(f"the filter stage scores 3 ratios (H_k Q_k objectives), got {self.ratios!r}")
             if self.cpg is None or len(self.cpg) != CPG_LENGTH:
                 raise EvolutionError("the filter stage needs the CPG genome it filters for (32 alleles)")
             if self.t0_s is None or not self.t0_s > 0:

@@ -12,7 +12,6 @@ Fitness found during evolution is a single noisy draw that NSGA-III rewards for 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +24,7 @@ __all__ = ["finalize", "FINAL", "PICKS", "UPRIGHT_H"]
 
 FINAL = "final.json"
 PICKS = "picks.json"
-UPRIGHT_H = 0.75
+UPRIGHT_H = 0.75  # the paper's best-filter rule keeps H >= 0.75 (MODEL 5)
 
 
 def _reeval_cpg(task):
@@ -36,7 +35,7 @@ def _reeval_cpg(task):
     cfg = EvolutionConfig.from_json(cfg_json)
     res = evaluate_cpg(alleles, parallel._body(cfg.body), seed=seed, repeats=repeats,
                        theta_c_amplitude=cfg.theta_c_amplitude)
-    ev = sorted(res.evaluations, key=lambda e: e.fitness[3])[len(res.evaluations) // 2]
+    ev = res.median_evaluation
     return {"alleles": list(alleles), "fitness": list(res.fitness), "period_s": ev.period_s,
             "corrmax": ev.corrmax, "gait": ev.gait,
             "unstable": sum(e.unstable is not None for e in res.evaluations)}
