@@ -57,6 +57,7 @@ __all__ = [
     "nm_locking_phases",
     "EntrainmentScores",
     "entrainment_scores",
+    "leg_swing",
 ]
 
 #: Gait labels of MODEL 6.3, in the order the paper tables them.
@@ -572,3 +573,15 @@ def entrainment_scores(u, train, t_in_s: float, *, dt_s: float = units.STEP_S,
     nm = max(locks, key=lambda lk: lk.index)
     return EntrainmentScores(period_s=per, sync=sync, plv=float(np.mean(plvs)),
                              plv_per_limb=tuple(plvs), nm=nm)
+
+
+def leg_swing(u, *, start_fraction: float = 0.5) -> float:
+    """The gait's size: the mean over limbs of the peak-to-peak h(u_A) from ``start_fraction`` on.
+
+    A stimulus that *silences* the CPG leaves a ripple whose period can lock to the beat and
+    score a perfect Q (MODEL 5) while the robot stops walking; comparing this swing with and
+    without the stimulus tells entrainment from silencing.  ``u``: shape (steps, 4, 3).
+    """
+    a = _check_u(u)
+    h = _relu(a[_segment_start(a.shape[0], start_fraction):, :, 0])
+    return float(np.ptp(h, axis=0).mean()) if h.shape[0] else 0.0

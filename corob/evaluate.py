@@ -40,6 +40,7 @@ __all__ = [
     "FilterResult",
     "evaluate_filter",
     "natural_period_s",
+    "natural_gait",
     "sigma0",
     "UNSTABLE_FITNESS",
     "FILTER_RATIOS",
@@ -350,11 +351,16 @@ def evaluate_cpg(genome, body="normal", *, seed: int = 111, repeats: int = 3,
 
 def natural_period_s(genome, body="normal", *, seed: int = 111, frames: int = 300) -> float:
     """The embodied natural period T0 in s at I_DC 0.5, theta_C 0, from the neurons (0: none)."""
+    return natural_gait(genome, body, seed=seed, frames=frames)[0]
+
+
+def natural_gait(genome, body="normal", *, seed: int = 111, frames: int = 300) -> tuple[float, float]:
+    """(T0 in s, leg swing) of the free gait at I_DC 0.5, theta_C 0: what a stimulus is compared with."""
     b = body if isinstance(body, Body) else Body(body)
     r = rollout(genome, b, constant_schedule(0.5, 0.0, frames), seed=seed)
     if r.unstable is not None:
         raise RuntimeError(f"the body went unstable measuring the natural period: {r.unstable}")
-    return units.steps_to_s(analysis.period_steps(r.u))
+    return units.steps_to_s(analysis.period_steps(r.u)), analysis.leg_swing(r.u)
 
 
 def sigma0(genome, filter, *, seed: int = 111, steps: int = 4801, i_dc: float = 0.5) -> float:
@@ -369,7 +375,7 @@ def sigma0(genome, filter, *, seed: int = 111, steps: int = 4801, i_dc: float = 
 
 @dataclass(frozen=True)
 class FilterRun:
-    """One stimulated run: ratio, delivered period, H, T_out, Q."""
+    """One stimulated run: ratio, delivered period, H, T_out, Q, and the gait's swing (:func:`analysis.leg_swing`)."""
 
     ratio: float
     period_steps: int
@@ -377,6 +383,7 @@ class FilterRun:
     t_out_s: float
     q: float
     unstable: str | None = None
+    swing: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -390,6 +397,7 @@ class FilterResult:
     t_out_s: tuple
     q: tuple
     runs: tuple = field(repr=False)
+    swing: tuple = ()  #: per ratio, the median leg swing under the stimulus (:func:`analysis.leg_swing`)
 
     @property
     def hq(self) -> tuple:
@@ -433,11 +441,13 @@ def evaluate_filter(genome, filter, body="normal", *, t0_s: float, ratios=FILTER
                 lag = analysis.max_lag_steps(2.25 * t_in)
                 t_out = units.steps_to_s(analysis.period_steps(r.u, max_lag=lag))
                 q = float(analysis.q_score(t_out, ratio, t0_s, s0, delivered_period_s=t_in))
-                runs.append(FilterRun(ratio, p, float(np.mean(r.height_m) / r.height_norm_m), t_out, q))
+                runs.append(FilterRun(ratio, p, float(np.mean(r.height_m) / r.height_norm_m), t_out, q,
+                                      swing=analysis.leg_swing(r.u)))
             i += 1
     med = lambda attr, k: float(np.median([getattr(x, attr) for x in runs[k * repeats:(k + 1) * repeats]]))  # noqa: E731
     n = len(ratios)
     return FilterResult(ratios=tuple(ratios), t0_s=t0_s, sigma0=s0,
                         height=tuple(med("height", k) for k in range(n)),
                         t_out_s=tuple(med("t_out_s", k) for k in range(n)),
-                        q=tuple(med("q", k) for k in range(n)), runs=tuple(runs))
+                        q=tuple(med("q", k) for k in range(n)), runs=tuple(runs),
+                        swing=tuple(med("swing", k) for k in range(n)))

@@ -153,11 +153,11 @@ def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_re
 
     from corob import __version__
     from corob.body import Body
-    from corob.evaluate import FILTER_RATIOS_FINAL, evaluate_cpg, evaluate_filter, natural_period_s
+    from corob.evaluate import FILTER_RATIOS_FINAL, evaluate_cpg, evaluate_filter, natural_gait
 
     ratios = FILTER_RATIOS_FINAL if ratios is None else ratios
     b = Body(body)
-    t0 = natural_period_s(cpg, b, seed=seed)
+    t0, free_swing = natural_gait(cpg, b, seed=seed)
     res = evaluate_cpg(cpg, b, seed=seed, repeats=cpg_repeats)
     ev = res.median_evaluation
     out = {"t0_s": t0, "gait": ev.gait, "fitness": list(res.fitness), "filter_scores": None,
@@ -168,6 +168,9 @@ def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_re
         out["filter_scores"] = {
             "ratios": list(fr.ratios), "H": list(fr.height), "T_out_s": list(fr.t_out_s), "Q": list(fr.q),
             "mean_Q": float(np.mean(fr.q)), "sigma0": fr.sigma0, "repeats": repeats,
+            # The gait's swing under the beats over its free swing: near 0 means the filter
+            # silences the CPG (a perfect Q of the leftover ripple), near 1 that it entrains it.
+            "swing_ratio": [w / free_swing if free_swing > 0 else 0.0 for w in fr.swing],
             "Q_runs": [[r.q for r in fr.runs[k * per:(k + 1) * per]] for k in range(len(ratios))],
             "H_runs": [[r.height for r in fr.runs[k * per:(k + 1) * per]] for k in range(len(ratios))],
         }
@@ -215,7 +218,7 @@ def build_paper_presets(out_dir, *, seed: int = 111, repeats: int = 5, names=Non
 
 def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: int = 150, seed: int = 1,
                       repeats: int = 5, workers: int | None = None, min_height: float = UPRIGHT_H,
-                      progress: bool = False) -> list[Path]:
+                      min_swing: float = 0.5, progress: bool = False) -> list[Path]:
     """Champions of a corob CPG run as presets: pick, evolve a filter for each pick, keep the upright ones.
 
     ``run_dir`` is a CPG evolution folder; its ``picks.json`` (``corob select``) is made if
@@ -223,7 +226,9 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
     with the disembodied surrogate (paper settings by default) in ``run_dir/filter-m<M>``,
     the embodied final re-evaluation of that population (``corob select``), and the best
     filter upright at every ratio.  A pick is kept as ``out_dir/<run name>-m<M>.json`` when its
-    filter keeps H above ``min_height`` at all five ratios; the others are reported, not saved.
+    filter keeps H above ``min_height`` at all five ratios and the gait's swing under the beats
+    at least ``min_swing`` of its free swing (a filter that silences the CPG scores Q = 1 on
+    the leftover ripple while the robot stops); the others are not saved.
     """
     from corob import __version__
     from corob.body import Body
@@ -257,6 +262,8 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
             continue
         filt = FilterGenome.from_alleles(best["alleles"])
         m = measure(cpg, filt, body, repeats=repeats)
+        if min(m["filter_scores"]["swing_ratio"]) < min_swing:
+            continue  # it silences the gait rather than entrains it
         preset = Preset(
             name=f"{run_dir.name}-m{pick['m']}", body=body, cpg=cpg, filter=filt, t0_s=m["t0_s"], gait=m["gait"],
             fitness=tuple(m["fitness"]), filter_scores=m["filter_scores"], paper=None,

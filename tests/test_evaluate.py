@@ -215,3 +215,16 @@ def test_cli_render_writes_a_video_and_a_contact_sheet(tmp_path):
         assert out.exists() and out.stat().st_size > 1000
     sheet = iio.imread(tmp_path / "gait.png")
     assert sheet.shape[0] == 2 * 120 and sheet.shape[1] == 4 * 160
+
+
+def test_the_leg_swing_tells_entrainment_from_silencing(short, normal):
+    """S3-4's filter entrains its gait at 0.8 T0; N1-1's best paper filter silences it (a perfect Q of a ripple)."""
+    from corob import presets
+    from corob.evaluate import natural_gait
+
+    for name, body, entrains in (("S3-4", short, True), ("N1-1", normal, False)):
+        p = presets.load(name)
+        _, free = natural_gait(p.cpg, body)
+        fr = evaluate_filter(p.cpg, p.filter, body, t0_s=p.t0_s, ratios=(0.8,), frames=200)
+        ratio = fr.swing[0] / free
+        assert (ratio > 0.5) if entrains else (ratio < 0.25), (name, ratio)
