@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from corob import units
-from corob.genome import FilterGenome, FilterParams, GenomeError
+from corob.genome import FilterGenome, FilterParams
 
 __all__ = ["N_FILTER", "FILTER_PACK_SIZE", "as_filter_genome", "pack_filter", "initial_filter_state"]
 
@@ -30,12 +30,7 @@ def as_filter_genome(filter_genome) -> FilterGenome:
     """Accept a :class:`FilterGenome` or an allele sequence."""
     if isinstance(filter_genome, FilterGenome):
         return filter_genome
-    try:
-        return FilterGenome.from_alleles(filter_genome)
-    except GenomeError:
-        raise
-    except Exception as e:  # pragma: no cover - defensive: anything else is a bad genome too
-        raise GenomeError(f"not a filter genome: {filter_genome!r} ({e})") from None
+    return FilterGenome.from_alleles(filter_genome)
 
 
 def pack_filter(params: FilterParams) -> np.ndarray:

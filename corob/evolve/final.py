@@ -77,7 +77,7 @@ def finalize(out, *, repeats: int | None = None, seed: int = 111, workers: int |
     fn = _reeval_cpg if cfg.stage == "cpg" else _reeval_filter
     tasks = [(cj, list(g), seed, repeats) for g in genomes]
     with parallel.make_pool(workers, backend, address) as pool:
-        rows = [fn(t) for t in tasks] if pool._pool is None else list(pool._pool.imap(fn, tasks, chunksize=1))
+        rows = pool.map(fn, tasks)
     doc = {"stage": cfg.stage, "body": cfg.body, "seed": seed, "repeats": repeats, "generation": state.generation,
            "genomes": rows}
     _write_atomic(out / FINAL, doc)

@@ -83,10 +83,13 @@ class LocalPool:
             scores = filter_scores(cfg.cpg, genomes, t0_s=cfg.t0_s, ratios=cfg.ratios, seeds=seeds, jitter=jitter)
             return [EvalResult(tuple(s.hq)) for s in scores]
         cj = cfg.to_json()
-        tasks = [(cj, gen, list(g), int(s)) for g, s in zip(genomes, seeds)]
+        return self.map(evaluate_one, [(cj, gen, list(g), int(s)) for g, s in zip(genomes, seeds)])
+
+    def map(self, fn, tasks: list) -> list:
+        """``[fn(t) for t in tasks]``, in order, on this pool's workers (in this process for one)."""
         if self._pool is None:
-            return [evaluate_one(t) for t in tasks]
-        return list(self._pool.imap(evaluate_one, tasks, chunksize=1))
+            return [fn(t) for t in tasks]
+        return list(self._pool.imap(fn, tasks, chunksize=1))
 
     def close(self):
         if self._pool is not None:
