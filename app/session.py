@@ -206,13 +206,9 @@ class SyncTracker:
             out["stim_period_s"] = tin
             sync = analysis.wavelet_sync(u, tin)
             out["sync"] = float(np.mean(sync[-int(1.0 / units.STEP_S):]))
-            onsets = np.asarray(self.onsets) - t0
-            if onsets.size >= 2:
-                leg = analysis.limb_signal(u).real
-                events = analysis.event_times(leg[:, 0])
-                period = period_hint_s if period_hint_s else None
-                out["plv"] = float(analysis.phase_locking_value(events, onsets, period))
-                nm = analysis.nm_locking(events, onsets, period_s=period)
+            if len(self.onsets) >= 2:
+                plvs, nm = analysis.limb_locking(u, self.onsets, t0_s=t0, period_s=period_hint_s or None)
+                out["plv"] = float(np.mean(plvs))
                 out["nm"] = f"{nm.n}:{nm.m}" if nm.n else ""
                 out["nm_index"] = float(nm.index)
         return out

@@ -58,6 +58,11 @@ __all__ = [
     "EntrainmentScores",
     "entrainment_scores",
     "leg_swing",
+    "gait_kept",
+    "limb_locking",
+    "stimulated_run_scores",
+    "UPRIGHT_H",
+    "MIN_SWING_RATIO",
 ]
 
 #: Gait labels of MODEL 6.3, in the order the paper tables them.
@@ -560,19 +565,29 @@ def entrainment_scores(u, train, t_in_s: float, *, dt_s: float = units.STEP_S,
     per = period_s(a, max_lag=max_lag_steps(max_period_factor * t_in_s))
     sync_t = wavelet_sync(a, t_in_s, dt_s=dt_s)
     sync = float(sync_t[_segment_start(sync_t.shape[0], start_fraction):].mean()) if sync_t.size else 0.0
-    onsets = onset_times(tr, dt_s=dt_s)
     first = _segment_start(a.shape[0], start_fraction)
-    re = limb_signal(a[first:]).real
-    plvs, locks = [], []
-    for i in range(4):
-        # Events are found on the analysed segment only: a start transient would otherwise
-        # set the prominence threshold and hide every later step.
-        ev = event_times(re[:, i], dt_s=dt_s, t0_s=first * dt_s)
-        plvs.append(phase_locking_value(ev, onsets))
-        locks.append(nm_locking(ev, onsets, dt_s=dt_s))
-    nm = max(locks, key=lambda lk: lk.index)
+    plvs, nm = limb_locking(a[first:], onset_times(tr, dt_s=dt_s), dt_s=dt_s, t0_s=first * dt_s)
     return EntrainmentScores(period_s=per, sync=sync, plv=float(np.mean(plvs)),
-                             plv_per_limb=tuple(plvs), nm=nm)
+                             plv_per_limb=plvs, nm=nm)
+
+
+def limb_locking(u, onset_times_s, *, dt_s: float = units.STEP_S, t0_s: float = 0.0,
+                 period_s: float | None = None) -> tuple[tuple, NMLock]:
+    """(PLV per limb, the best limb's n:m lock) of the gait events of ``u`` against the onsets.
+
+    ``u`` (steps, 4, 3) starts at time ``t0_s`` (the onsets' clock); events are found on
+    this segment only, since a start transient would otherwise set the prominence threshold
+    and hide every later step.  ``period_s``: the stimulus period if known (skipped impulses
+    are filled in either way).
+    """
+    re = limb_signal(u).real
+    on = np.asarray(onset_times_s, dtype=float)
+    plvs, locks = [], []
+    for i in range(re.shape[1]):
+        ev = event_times(re[:, i], dt_s=dt_s, t0_s=t0_s)
+        plvs.append(float(phase_locking_value(ev, on, period_s)))
+        locks.append(nm_locking(ev, on, period_s=period_s, dt_s=dt_s))
+    return tuple(plvs), max(locks, key=lambda lk: lk.index)
 
 
 def leg_swing(u, *, start_fraction: float = 0.5) -> float:
@@ -585,3 +600,36 @@ def leg_swing(u, *, start_fraction: float = 0.5) -> float:
     a = _check_u(u)
     h = _relu(a[_segment_start(a.shape[0], start_fraction):, :, 0])
     return float(np.ptp(h, axis=0).mean()) if h.shape[0] else 0.0
+
+
+#: "Upright": the mean normalised height above this (MODEL 6.3, 5).
+UPRIGHT_H = 0.75
+#: "Entrains rather than silences": the gait's swing under the beats at least this share of
+#: its free swing (below it the filter has stopped the walk and Q locks on the ripple).
+MIN_SWING_RATIO = 0.5
+
+
+def gait_kept(swing, free_swing) -> float:
+    """How much of its free gait a CPG keeps under a stimulus: min(1, swing / free_swing), in [0, 1].
+
+    corob multiplies each filter objective H_k Q_k by this (``EvolutionConfig.free_swing``):
+    without it NSGA-III finds filters that silence the CPG and score Q = 1 on the ripple,
+    because Q rewards a locked period however small the oscillation.  0 when there is no
+    free gait to keep.
+    """
+    if not free_swing > 0:
+        return 0.0
+    return float(min(1.0, max(0.0, swing / free_swing)))
+
+
+def stimulated_run_scores(u, stimulus_period_steps: int, ratio: float, t0_s: float, sigma0: float = 0.0):
+    """(T_out in s, Q, leg swing) of one stimulated run of the filter evaluation (MODEL 5, corob's Q).
+
+    T_out is the gait period with lags up to 2.25 x the delivered stimulus period; Q uses the
+    delivered period (MODEL 11, do differently 7).  The one place the embodied evaluation and
+    the disembodied surrogate score a run, so the two cannot drift apart.
+    """
+    t_in = units.steps_to_s(stimulus_period_steps)
+    t_out = units.steps_to_s(period_steps(u, max_lag=max_lag_steps(2.25 * t_in)))
+    q = float(q_score(t_out, ratio, t0_s, sigma0, delivered_period_s=t_in))
+    return t_out, q, leg_swing(u)

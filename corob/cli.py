@@ -47,7 +47,7 @@ def _champions_embodied(champs, args) -> int:
     """Each champion through the embodied evaluation on its own morphology, beside the paper's figures."""
     import numpy as np
 
-    from corob import paperdata, units
+    from corob import analysis, paperdata, units
     from corob.body import Body
     from corob.disembodied import cpg_properties
     from corob.evaluate import evaluate_cpg
@@ -63,7 +63,7 @@ def _champions_embodied(champs, args) -> int:
         res = evaluate_cpg(c.genome, b, seed=args.seed, repeats=args.repeats)
         ev = res.median_evaluation
         dis = cpg_properties([c.genome], i_dc=0.5, seed=args.seed)[0]
-        upright = bool(ev.stages) and all(s.height > 0.75 for s in ev.stages)
+        upright = bool(ev.stages) and all(s.height > analysis.UPRIGHT_H for s in ev.stages)
         rows.append({"name": c.name, "body": c.body, "F": [round(x, 3) for x in res.fitness],
                      "paper_F": [round(x, 3) for x in recorded[(c.body, c.run)][tuple(c.genome.alleles)]],
                      "upright": upright, "walks": upright and abs(ev.stages[2].y_m) > 0.5,
@@ -151,7 +151,7 @@ def _ratios(text: str) -> tuple:
 
 def _cmd_evaluate(args) -> int:
     from corob.body import Body
-    from corob.evaluate import evaluate_cpg, evaluate_filter, natural_period_s
+    from corob.evaluate import evaluate_cpg, evaluate_filter, natural_gait
 
     cpg, filt = _genomes(args)
     ratios = _ratios(args.ratios)
@@ -165,13 +165,15 @@ def _cmd_evaluate(args) -> int:
     out.update(period_s=med.period_s, corrmax=med.corrmax, corrind=med.corrind, gait=med.gait,
                unstable=[e.unstable for e in ev if e.unstable])
     if filt is not None:
-        t0 = args.t0 if args.t0 is not None else natural_period_s(cpg, body, seed=args.seed)
+        t0, free = natural_gait(cpg, body, seed=args.seed)
+        t0 = args.t0 if args.t0 is not None else t0
         if t0 <= 0:
             raise UsageError("this CPG has no natural period on this body, so a stimulus period cannot be set")
         fr = evaluate_filter(cpg, filt, body, t0_s=t0, ratios=ratios, seed=args.seed,
                              repeats=args.filter_repeats, jitter=args.jitter)
         out["filter"] = {"genome": str(filt), "t0_s": t0, "sigma0": fr.sigma0, "ratios": list(fr.ratios),
-                         "H": list(fr.height), "T_out_s": list(fr.t_out_s), "Q": list(fr.q), "HQ": list(fr.hq)}
+                         "H": list(fr.height), "T_out_s": list(fr.t_out_s), "Q": list(fr.q), "HQ": list(fr.hq),
+                         "free_swing": free, "swing_ratio": [w / free if free > 0 else 0.0 for w in fr.swing]}
     if args.json:
         print(json.dumps(out))
         return 0
@@ -186,8 +188,8 @@ def _cmd_evaluate(args) -> int:
     if filt is not None:
         fo = out["filter"]
         print(f"filter: T0 {fo['t0_s']:.4f} s, sigma0 {fo['sigma0']:.3f}")
-        for r, h, t, q in zip(fo["ratios"], fo["H"], fo["T_out_s"], fo["Q"]):
-            print(f"  ratio {r:6.3f}: H {h:6.3f}   T_out {t:.4f} s   Q {q:.3f}")
+        for r, h, t, q, w in zip(fo["ratios"], fo["H"], fo["T_out_s"], fo["Q"], fo["swing_ratio"]):
+            print(f"  ratio {r:6.3f}: H {h:6.3f}   T_out {t:.4f} s   Q {q:.3f}   swing {w:5.2f} of the free gait's")
     return 0
 
 
@@ -265,7 +267,16 @@ def _cmd_evolve(args) -> int:
             t0 = natural_period_s(cpg, Body(args.body))
             if t0 <= 0:
                 raise UsageError("this CPG has no natural period on this body; a filter cannot be evolved for it")
-        cfg = EvolutionConfig.paper_filter(cpg=tuple(cpg.alleles), t0_s=t0, surrogate=args.surrogate, **common)
+        free = None
+        if args.objective == "gait":
+            from corob.evolve.engine import measured_free_swing
+
+            free = measured_free_swing(cpg, args.body, args.surrogate)
+            if not free > 0:
+                raise UsageError("this CPG does not oscillate on its own, so it has no gait to keep; "
+                                 "use --objective paper")
+        cfg = EvolutionConfig.paper_filter(cpg=tuple(cpg.alleles), t0_s=t0, surrogate=args.surrogate,
+                                           free_swing=free, **common)
     st = evolve(cfg, args.out, workers=args.workers, backend=args.backend, address=args.address)
     print(f"{args.out}: {st.generation + 1} generations, {st.evaluations} evaluations in {st.wall_s:.0f} s; "
           f"next: corob select {args.out}")
@@ -315,6 +326,7 @@ def _cmd_presets(args) -> int:
                                             filter_pop=args.filter_pop, repeats=args.repeats, workers=args.workers,
                                             progress=True)
         print(f"wrote {len(written)} presets: " + ", ".join(p.stem for p in written))
+        print(f"default preset (upright, keeps its gait, best mean Q): {presets.write_default(out)}")
         return 0
     if args.build_paper:
         out = presets.search_path()[0] / "paper" if presets.search_path() else None
@@ -322,6 +334,10 @@ def _cmd_presets(args) -> int:
             raise UsageError("no presets/ folder found; set COROB_PRESETS to one")
         written = presets.build_paper_presets(out, seed=args.seed, repeats=args.repeats)
         print(f"wrote {len(written)} presets to {out}")
+        print(f"default preset (upright, keeps its gait, best mean Q): {presets.write_default(out.parent)}")
+        return 0
+    if args.set_default:
+        print(f"default preset (upright, keeps its gait, best mean Q): {presets.write_default()}")
         return 0
     names = presets.available()
     if not names:
@@ -333,16 +349,18 @@ def _cmd_presets(args) -> int:
         for p in rows:
             print(json.dumps({**p.to_json(), "default": p.name == default}))
         return 0
-    print(f"{'':2}{'name':10} {'body':6} {'T0 s':>6} {'gait':6} {'F1..F4':>31} {'mean Q':>7} {'min H':>6}  filter")
+    print(f"{'':2}{'name':10} {'body':6} {'T0 s':>6} {'gait':6} {'F1..F4':>31} {'mean Q':>7} {'min H':>6} {'swing':>6}  filter")
     for p in rows:
         fs = p.filter_scores or {}
         f = " ".join(f"{x:7.2f}" for x in p.fitness) if p.fitness else " " * 31
         mq = f"{fs['mean_Q']:7.3f}" if fs.get("mean_Q") is not None else "      -"
         mh = f"{min(fs['H']):6.2f}" if fs.get("H") else "     -"
+        sw = f"{min(fs['swing_ratio']):6.2f}" if fs.get("swing_ratio") else "     -"
         t0 = f"{p.t0_s:6.3f}" if p.t0_s else "     -"
-        print(f"{'*' if p.name == default else ' '} {p.name:10} {p.body:6} {t0} {p.gait or '-':6} {f} {mq} {mh}  "
+        print(f"{'*' if p.name == default else ' '} {p.name:10} {p.body:6} {t0} {p.gait or '-':6} {f} {mq} {mh} {sw}  "
               f"{'yes' if p.filter else 'none'}")
-    print("\n* the default preset of corob play")
+    print("\n* the default preset of corob play; swing: the least share of the free gait's swing kept under the "
+          "beats (near 0: the filter silences the CPG)")
     return 0
 
 
@@ -427,6 +445,9 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--t0", type=float, default=None, help="its natural period in s (default: measured)")
             sp.add_argument("--surrogate", choices=("disembodied",), default=None,
                            help="score filters on the disembodied CPG (fast); re-score embodied with corob select")
+            sp.add_argument("--objective", choices=("gait", "paper"), default="gait",
+                            help="gait (default): H_k Q_k times the share of the free leg swing kept under the "
+                                 "beats, so filters entrain the gait rather than silence it; paper: H_k Q_k")
         sp.set_defaults(func=_cmd_evolve)
     sp = evs.add_parser("resume", help="continue a run from its checkpoint")
     sp.add_argument("run")
@@ -452,6 +473,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--repeats", type=int, default=5)
     pr.add_argument("--from-run", default=None, metavar="RUN",
                     help="make presets from a CPG run's F*_m picks (evolves their filters; upright ones kept)")
+    pr.add_argument("--set-default", action="store_true",
+                    help="apply the default rule (upright at every ratio, keeps its gait, best mean Q) to presets/DEFAULT")
     pr.add_argument("--filter-gens", type=int, default=150)
     pr.add_argument("--filter-pop", type=int, default=92)
     pr.add_argument("--workers", type=int, default=None)

@@ -16,7 +16,7 @@ from corob import analysis, units
 from corob.cpg import BURN_IN_STEPS, initial_cpg_state, pack_cpg, run_batch
 from corob.genome import CPGGenome
 
-__all__ = ["CPGProperties", "cpg_properties", "FilterScore", "filter_scores"]
+__all__ = ["CPGProperties", "cpg_properties", "free_swing", "FilterScore", "filter_scores"]
 
 
 
@@ -64,17 +64,38 @@ def cpg_properties(genomes, *, i_dc: float = 0.5, seed: int = 111, burn_in: int 
     return out
 
 
+def free_swing(genome, *, i_dc: float = 0.5, seed: int = 111, steps: int = 400 * 12) -> float:
+    """The disembodied CPG's free leg swing (:func:`corob.analysis.leg_swing`): burn-in, then ``steps`` alone.
+
+    What :func:`filter_scores`' swing is compared with, as :func:`corob.evaluate.natural_gait`'s
+    swing is for the embodied evaluation.
+    """
+    from corob.cpg import CPG
+
+    cpg = CPG(genome)
+    state = cpg.advance(cpg.initial_state(seed), BURN_IN_STEPS, i_dc)
+    _, u = cpg.record(state, steps, i_dc)
+    return analysis.leg_swing(u)
+
+
 @dataclass(frozen=True)
 class FilterScore:
-    """Disembodied filter scores per ratio: T_out (s) and Q; H is taken as 1 (no body)."""
+    """Disembodied filter scores per ratio: T_out (s), Q and the leg swing; H is taken as 1 (no body)."""
 
     t_out_s: tuple
     q: tuple
     sigma0: float
+    swing: tuple = ()
 
     @property
     def hq(self) -> tuple:
         return self.q
+
+    def objectives(self, free_swing: float | None = None) -> tuple:
+        """As :meth:`corob.evaluate.FilterResult.objectives`, with H = 1."""
+        from corob.evaluate import filter_objectives
+
+        return filter_objectives([1.0] * len(self.q), self.q, self.swing, free_swing)
 
 
 def filter_scores(cpg_genome, filters, *, t0_s: float, ratios, seeds, jitter: float = 0.0, frames: int = 400,
@@ -129,12 +150,7 @@ def filter_scores(cpg_genome, filters, *, t0_s: float, ratios, seeds, jitter: fl
     traces = tr_u.transpose(2, 0, 1).reshape(nb, n_steps, 4, 3)
     out = []
     for i in range(nf):
-        t_out, q = [], []
-        for k, ratio in enumerate(ratios):
-            t_in = units.steps_to_s(periods[k])
-            lag = analysis.max_lag_steps(2.25 * t_in)
-            t = units.steps_to_s(analysis.period_steps(traces[i * nr + k], max_lag=lag))
-            t_out.append(t)
-            q.append(float(analysis.q_score(t, ratio, t0_s, sig0[i], delivered_period_s=t_in)))
-        out.append(FilterScore(tuple(t_out), tuple(q), float(sig0[i])))
+        t_out, q, swing = zip(*(analysis.stimulated_run_scores(traces[i * nr + k], periods[k], ratio, t0_s, sig0[i])
+                                for k, ratio in enumerate(ratios)))
+        out.append(FilterScore(tuple(t_out), tuple(q), float(sig0[i]), tuple(swing)))
     return out

@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from corob import analysis, units
+from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
 from corob.body import Body
 from corob.cpg import CPG
 from corob.robot import RAMP_FRAMES, Robot
@@ -38,11 +39,14 @@ __all__ = [
     "evaluate_cpg",
     "FilterRun",
     "FilterResult",
+    "filter_objectives",
     "evaluate_filter",
     "natural_period_s",
     "natural_gait",
     "sigma0",
     "UNSTABLE_FITNESS",
+    "UPRIGHT_H",
+    "MIN_SWING_RATIO",
     "FILTER_RATIOS",
     "FILTER_RATIOS_FINAL",
 ]
@@ -51,8 +55,6 @@ __all__ = [
 #: physical run scores (the paper's worst recorded were -6.5, -54, -5.2, 2.6), yet finite,
 #: so NSGA-III's normalisation stays finite.
 UNSTABLE_FITNESS = (-10.0, -60.0, -10.0, 0.0)
-#: "Upright": the mean normalised height above this (MODEL 6.3, 5).
-UPRIGHT_H = 0.75
 #: Stimulus period ratios of the filter evolution and of the final evaluation (MODEL 5).
 FILTER_RATIOS = (0.618, 1.0, 1.618)
 FILTER_RATIOS_FINAL = (0.618, 0.786, 1.0, 1.272, 1.618)
@@ -373,6 +375,16 @@ def sigma0(genome, filter, *, seed: int = 111, steps: int = 4801, i_dc: float = 
     return analysis.sigma0(out)
 
 
+def filter_objectives(height, q, swing, free_swing: float | None = None) -> tuple:
+    """Per ratio H_k Q_k (MODEL 5), or H_k Q_k min(1, swing_k / free_swing) (corob's gait-keeping objective).
+
+    The factor keeps the evolution from silencing the CPG (see :func:`corob.analysis.gait_kept`).
+    """
+    if free_swing is None:
+        return tuple(float(h * qq) for h, qq in zip(height, q))
+    return tuple(float(h * qq * analysis.gait_kept(w, free_swing)) for h, qq, w in zip(height, q, swing))
+
+
 @dataclass(frozen=True)
 class FilterRun:
     """One stimulated run: ratio, delivered period, H, T_out, Q, and the gait's swing (:func:`analysis.leg_swing`)."""
@@ -401,8 +413,12 @@ class FilterResult:
 
     @property
     def hq(self) -> tuple:
-        """H_k * Q_k per ratio (the evolution's objectives, from the medians)."""
+        """H_k * Q_k per ratio (the paper's objectives, from the medians)."""
         return tuple(h * q for h, q in zip(self.height, self.q))
+
+    def objectives(self, free_swing: float | None = None) -> tuple:
+        """The filter evolution's objectives: H_k Q_k, times the gait kept if ``free_swing`` is given."""
+        return filter_objectives(self.height, self.q, self.swing, free_swing)
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -437,12 +453,8 @@ def evaluate_filter(genome, filter, body="normal", *, t0_s: float, ratios=FILTER
             if r.unstable is not None:
                 runs.append(FilterRun(ratio, p, 0.0, 0.0, 0.0, r.unstable))
             else:
-                t_in = units.steps_to_s(p)
-                lag = analysis.max_lag_steps(2.25 * t_in)
-                t_out = units.steps_to_s(analysis.period_steps(r.u, max_lag=lag))
-                q = float(analysis.q_score(t_out, ratio, t0_s, s0, delivered_period_s=t_in))
-                runs.append(FilterRun(ratio, p, float(np.mean(r.height_m) / r.height_norm_m), t_out, q,
-                                      swing=analysis.leg_swing(r.u)))
+                t_out, q, swing = analysis.stimulated_run_scores(r.u, p, ratio, t0_s, s0)
+                runs.append(FilterRun(ratio, p, float(np.mean(r.height_m) / r.height_norm_m), t_out, q, swing=swing))
             i += 1
     med = lambda attr, k: float(np.median([getattr(x, attr) for x in runs[k * repeats:(k + 1) * repeats]]))  # noqa: E731
     n = len(ratios)

@@ -63,7 +63,7 @@ ALLDATA_COLUMNS: tuple[str, ...] = (
 )
 BODIES: tuple[str, ...] = ("normal", "short")
 #: Normalised height both constant-drive runs must exceed to count as upright (MODEL 6.3).
-UPRIGHT_HEIGHT = 0.75
+UPRIGHT_HEIGHT = analysis.UPRIGHT_H
 #: The per-morphology (and pooled) mixed model of MODEL 6.4; groups = replicate.
 MIXED_FORMULA = "F3 ~ diffperiod + diffcorr + sumcorr + sumperiod"
 #: The script's pooled model with morphology interactions (``short`` = 1 for the short robot).

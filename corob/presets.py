@@ -21,15 +21,16 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
 from corob.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
 
 __all__ = ["Preset", "PresetError", "search_path", "available", "load", "default_name", "best_filter_record",
-           "paper_best_filter", "measure", "build_paper_presets", "build_run_presets", "DEFAULT_NAME"]
+           "paper_best_filter", "measure", "build_paper_presets", "build_run_presets", "DEFAULT_NAME",
+           "qualifies_as_default", "choose_default", "write_default"]
 
 #: Marker file content key: the default preset's name is stored in presets/DEFAULT.
 DEFAULT_FILE = "DEFAULT"
 DEFAULT_NAME = "S3-4"
-UPRIGHT_H = 0.75
 
 
 class PresetError(ValueError):
@@ -110,6 +111,35 @@ def default_name() -> str:
         if f.exists():
             return f.read_text().strip()
     return DEFAULT_NAME
+
+
+def qualifies_as_default(p: Preset) -> bool:
+    """Upright at every ratio (H > 0.75) and, where measured, keeping half its free swing under the beats.
+
+    The swing guard keeps out filters that win Q by silencing the CPG (:func:`corob.analysis.gait_kept`).
+    """
+    fs = p.filter_scores
+    if not fs:
+        return False
+    if min(fs["H"]) <= UPRIGHT_H:
+        return False
+    return "swing_ratio" not in fs or min(fs["swing_ratio"]) >= MIN_SWING_RATIO
+
+
+def choose_default(candidates) -> Preset | None:
+    """The default preset's rule: the qualifying preset (:func:`qualifies_as_default`) with the best mean Q."""
+    ok = [p for p in candidates if qualifies_as_default(p)]
+    return max(ok, key=lambda p: p.filter_scores["mean_Q"]) if ok else None
+
+
+def write_default(folder=None) -> str:
+    """Apply :func:`choose_default` to every preset found and name the winner in ``folder/DEFAULT``."""
+    folder = Path(folder) if folder is not None else search_path()[0]
+    best = choose_default(load(n) for n in available())
+    if best is None:
+        raise PresetError("no preset qualifies as the default (upright at every ratio, keeping its gait)")
+    (folder / DEFAULT_FILE).write_text(best.name + "\n")
+    return best.name
 
 
 def load(name: str) -> Preset:
@@ -218,12 +248,13 @@ def build_paper_presets(out_dir, *, seed: int = 111, repeats: int = 5, names=Non
 
 def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: int = 150, seed: int = 1,
                       repeats: int = 5, workers: int | None = None, min_height: float = UPRIGHT_H,
-                      min_swing: float = 0.5, progress: bool = False) -> list[Path]:
+                      min_swing: float = MIN_SWING_RATIO, progress: bool = False) -> list[Path]:
     """Champions of a corob CPG run as presets: pick, evolve a filter for each pick, keep the upright ones.
 
     ``run_dir`` is a CPG evolution folder; its ``picks.json`` (``corob select``) is made if
     missing.  For each F*_m pick: its natural period on the run's body, a filter evolution
-    with the disembodied surrogate (paper settings by default) in ``run_dir/filter-m<M>``,
+    with the disembodied surrogate (paper settings by default, corob's gait-keeping objective:
+    :attr:`corob.evolve.EvolutionConfig.free_swing`) in ``run_dir/filter-m<M>``,
     the embodied final re-evaluation of that population (``corob select``), and the best
     filter upright at every ratio.  A pick is kept as ``out_dir/<run name>-m<M>.json`` when its
     filter keeps H above ``min_height`` at all five ratios and the gait's swing under the beats
@@ -234,6 +265,7 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
     from corob.body import Body
     from corob.evaluate import natural_period_s
     from corob.evolve import EvolutionConfig, evolve, load_run, resume
+    from corob.evolve.engine import measured_free_swing
     from corob.evolve.final import PICKS, finalize
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
@@ -248,11 +280,16 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
         if t0 <= 0:
             continue  # no natural period: no stimulus period to entrain to
         fdir = run_dir / f"filter-m{pick['m']}"
+        cfg = EvolutionConfig.paper_filter(cpg=tuple(cpg.alleles), t0_s=t0, body=body, seed=seed,
+                                           pop=filter_pop, generations=filter_gens, surrogate="disembodied",
+                                           free_swing=measured_free_swing(cpg, body, "disembodied"))
         if (fdir / "checkpoint.json").exists():
+            old = load_run(fdir).config
+            if old != cfg:
+                raise PresetError(f"{fdir} holds a filter run with another configuration (an earlier pick or "
+                                  f"other settings); move it away to evolve this pick's filter afresh")
             resume(fdir, workers=workers, progress=progress)
         else:
-            cfg = EvolutionConfig.paper_filter(cpg=tuple(cpg.alleles), t0_s=t0, body=body, seed=seed,
-                                               pop=filter_pop, generations=filter_gens, surrogate="disembodied")
             evolve(cfg, fdir, workers=workers, progress=progress)
         fpicks = finalize(fdir, repeats=repeats, workers=workers)
         if not fpicks["picks"]:

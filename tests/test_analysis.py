@@ -439,3 +439,13 @@ def test_entrainment_scores_of_a_locked_run():
     assert off.sync < s.sync
     with pytest.raises(ValueError, match="match u"):
         A.entrainment_scores(u, train[:-1], t_in)
+
+
+def test_the_gait_kept_is_the_share_of_the_free_swing_capped_at_one():
+    free = A.leg_swing(oscillator(2400, 40, PHYSICAL["trot"]))
+    half = A.leg_swing(0.5 * oscillator(2400, 40, PHYSICAL["trot"]))
+    assert A.gait_kept(free, free) == pytest.approx(1.0)
+    assert A.gait_kept(2 * free, free) == 1.0  # a filter that enlarges the gait is not rewarded beyond keeping it
+    assert 0.3 < A.gait_kept(half, free) < 0.7
+    assert A.gait_kept(0.0, free) == 0.0
+    assert A.gait_kept(free, 0.0) == 0.0  # no free gait: nothing to keep

@@ -189,6 +189,20 @@ def test_cli_evaluate_prints_fitness_stages_and_gait(capsys):
     assert out["gait"] in analysis.GAITS and out["period_s"] > 0
 
 
+def test_cli_evaluate_with_a_filter_reports_how_much_gait_it_keeps(capsys):
+    from corob import presets
+    from corob.cli import main
+
+    p = presets.load("N1-1")  # its paper filter silences the CPG under the beats
+    rc = main(["evaluate", "--genome", str(p.cpg), "--filter", str(p.filter), "--repeats", "1",
+               "--ratios", "0.786", "--json"])
+    assert rc == 0
+    fo = json.loads(capsys.readouterr().out)["filter"]
+    assert fo["free_swing"] > 1 and fo["swing_ratio"][0] < 0.25 and fo["Q"][0] > 0.9
+    main(["evaluate", "--genome", str(p.cpg), "--filter", str(p.filter), "--repeats", "1", "--ratios", "0.786"])
+    assert "swing  0.06 of the free gait" in capsys.readouterr().out
+
+
 def test_cli_evaluate_rejects_a_bad_genome_in_one_line(capsys):
     from corob.cli import main
 

@@ -142,6 +142,49 @@ def test_bad_configurations_are_refused():
         EvolutionConfig.paper_filter(cpg=tuple(paperdata.champions()[0].genome.alleles))
     with pytest.raises(EvolutionError, match="stage"):
         EvolutionConfig(stage="brain")
+    with pytest.raises(EvolutionError, match="free_swing"):
+        EvolutionConfig(free_swing=1.0)  # the gait-keeping objective scores filters
+    with pytest.raises(EvolutionError, match="free_swing must be a positive"):
+        EvolutionConfig.paper_filter(cpg=tuple(paperdata.champions()[0].genome.alleles), t0_s=0.27, free_swing=0.0)
+
+
+def test_the_gait_keeping_objective_tells_a_silencing_filter_from_an_entraining_one():
+    """N1-1's best paper filter stops its CPG under the beats yet scores Q = 1 at three ratios; S3-4's keeps it."""
+    from corob import presets
+    from corob.disembodied import filter_scores, free_swing
+
+    ratios = (0.618, 1.0, 1.618)
+    for name, entrains in (("N1-1", False), ("S3-4", True)):
+        p = presets.load(name)
+        free = free_swing(p.cpg)
+        s = filter_scores(p.cpg, [p.filter], t0_s=p.t0_s, ratios=ratios, seeds=[111])[0]
+        paper, gait = np.array(s.objectives()), np.array(s.objectives(free))
+        assert paper.sum() > 1.5, (name, paper)  # the paper's objective likes both
+        if entrains:
+            np.testing.assert_allclose(gait, paper)  # it keeps (or enlarges) its swing: nothing taken away
+        else:
+            assert (gait < 0.2 * paper).all(), (name, gait, paper)
+
+
+def test_a_gait_keeping_filter_run_and_its_final_pick(tmp_path):
+    """A surrogate filter run with the gait-keeping objective; corob select re-scores it embodied and
+    picks only a filter that is upright and keeps half its free swing at every ratio."""
+    from corob.evolve.engine import measured_free_swing
+    from corob.evolve.final import FILTER_RULE
+
+    c = {x.name: x for x in paperdata.champions()}["S3-4"]
+    free = measured_free_swing(c.genome, "short", "disembodied")
+    cfg = EvolutionConfig.paper_filter(cpg=tuple(c.genome.alleles), t0_s=0.4333, body="short", pop=8,
+                                       generations=1, seed=4, surrogate="disembodied", free_swing=free)
+    st = evolve(cfg, tmp_path / "f", workers=1, progress=False)
+    assert np.array(st.fitness).max() <= 1.0 + 1e-12  # H = 1 on the surrogate; Q and the kept gait at most 1
+    picks = finalize(tmp_path / "f", repeats=1, workers=1)
+    assert picks["rule"] == FILTER_RULE and picks["free_swing"] > 0
+    rows = json.loads((tmp_path / "f" / "final.json").read_text())["genomes"]
+    assert all(len(r["swing_ratio"]) == 5 for r in rows)
+    for p in picks["picks"]:
+        assert min(p["H"]) >= 0.75 and min(p["swing_ratio"]) >= 0.5
+        assert p["mean_q"] == max(r["mean_q"] for r in rows if min(r["H"]) >= 0.75 and min(r["swing_ratio"]) >= 0.5)
 
 
 def test_a_tiny_filter_run_embodied_and_with_the_disembodied_surrogate(tmp_path):
@@ -195,3 +238,17 @@ def test_fm_selection_picks_exactly_the_papers_38_cpgs(body):
                                               1, 5, 9, 5, 3, 6, 1, 1, 1]
         if body == "normal" and run == 3:
             assert len(picks) == 3 and picks[0].z == 99  # z ran out with 3 distinct picks
+
+
+def test_the_final_screen_scores_all_five_ratios_with_the_runs_objective():
+    """N1-1's paper filter: high on the paper's objective at the five final ratios, near 0 once the gait counts."""
+    from corob import presets
+    from corob.disembodied import free_swing
+    from corob.evolve.final import screen_filters
+
+    p = presets.load("N1-1")
+    kw = dict(cpg=tuple(p.cpg.alleles), t0_s=p.t0_s, surrogate="disembodied")
+    paper = screen_filters(EvolutionConfig.paper_filter(**kw), [p.filter.alleles], repeats=1)
+    gait = screen_filters(EvolutionConfig.paper_filter(free_swing=free_swing(p.cpg), **kw), [p.filter.alleles],
+                          repeats=1)
+    assert paper[0] > 0.6 and gait[0] < 0.15

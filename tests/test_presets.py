@@ -52,13 +52,17 @@ def test_unknown_and_broken_presets_are_named(tmp_path, monkeypatch):
         presets.load("bad")
 
 
-def test_the_default_preset_is_upright_and_has_the_best_mean_q():
+def test_the_default_preset_is_upright_keeps_its_gait_and_has_the_best_mean_q():
     default = presets.load(presets.default_name())
-    rows = [presets.load(n) for n in NAMES]
-    upright = [p for p in rows if p.filter_scores and min(p.filter_scores["H"]) > 0.75]
-    assert default in upright or default.name in [p.name for p in upright]
-    best = max(upright, key=lambda p: p.filter_scores["mean_Q"])
-    assert default.name == best.name
+    rows = [presets.load(n) for n in presets.available()]
+    ok = [p for p in rows if p.filter_scores and min(p.filter_scores["H"]) > 0.75
+          and min(p.filter_scores["swing_ratio"]) >= 0.5]
+    assert default.name in [p.name for p in ok]
+    assert default.filter_scores["mean_Q"] == max(p.filter_scores["mean_Q"] for p in ok)
+    assert default.filter_scores["mean_Q"] >= 0.8
+    # Filters that win Q by silencing the gait exist among the paper's (MODEL 5's Q cannot tell).
+    silencers = [p for p in rows if p.filter_scores and min(p.filter_scores["swing_ratio"]) < 0.5]
+    assert max(p.filter_scores["mean_Q"] for p in silencers) > 0.8
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +93,7 @@ def test_a_preset_never_drifts_from_the_code(name, bodies):
 
 def test_a_corob_run_becomes_presets_of_its_upright_champions(tmp_path):
     """The whole pipeline at a tiny size: CPG run -> F*_m picks -> surrogate filter evolution -> embodied check."""
-    from corob.evolve import EvolutionConfig, evolve
+    from corob.evolve import EvolutionConfig, evolve, load_run
 
     seed_file = str(paperdata.path("nsga_unity_t4_g200_5_final.txt"))
     run = tmp_path / "cpg-tiny"
@@ -102,4 +106,14 @@ def test_a_corob_run_becomes_presets_of_its_upright_champions(tmp_path):
         p = presets.Preset.from_json(json.loads(path.read_text()), path)
         assert p.body == "normal" and p.filter is not None and p.t0_s > 0
         assert min(p.filter_scores["H"]) > 0.75  # only upright champions are kept
+        assert min(p.filter_scores["swing_ratio"]) >= 0.5  # ... that keep their gait under the beats
         assert "corob evolution cpg-tiny" in p.provenance["source"]
+    # Each filter run used the gait-keeping objective, with the CPG's disembodied free swing.
+    fruns = sorted(run.glob("filter-m*"))
+    assert fruns
+    for f in fruns:
+        assert load_run(f).config.free_swing > 0
+    # A later pass meets the earlier pick's run: resumed when it is the same run, refused when not.
+    presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1)
+    with pytest.raises(presets.PresetError, match="another configuration"):
+        presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1, seed=9)

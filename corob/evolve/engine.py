@@ -60,6 +60,9 @@ class EvolutionConfig:
     median of ``repeats``) or ``filter`` (3 objectives: H_k Q_k at ``ratios`` for the CPG
     ``cpg``, noise-free for the first ``noise_free_generations`` then ``jitter``).
     ``surrogate='disembodied'`` scores filters on the disembodied CPG (H = 1).
+    ``free_swing`` (the CPG's free leg swing, measured as the evaluation measures it) turns on
+    corob's gait-keeping objective, H_k Q_k min(1, swing_k / free_swing): the paper's objective
+    (``None``) is maximised by filters that silence the CPG (:func:`corob.analysis.gait_kept`).
     """
 
     stage: str = "cpg"
@@ -80,6 +83,7 @@ class EvolutionConfig:
     noise_free_generations: int = 50
     jitter: float = 0.02
     surrogate: str | None = None
+    free_swing: float | None = None
 
     def __post_init__(self):
         if self.stage not in ("cpg", "filter"):
@@ -101,8 +105,12 @@ class EvolutionConfig:
                 raise EvolutionError("the filter stage needs the CPG genome it filters for (32 alleles)")
             if self.t0_s is None or not self.t0_s > 0:
                 raise EvolutionError(f"the filter stage needs the CPG's natural period t0_s > 0, got {self.t0_s}")
+            if self.free_swing is not None and not self.free_swing > 0:
+                raise EvolutionError(f"free_swing must be a positive leg swing or None, got {self.free_swing!r}")
         elif self.surrogate is not None:
             raise EvolutionError("the disembodied surrogate is for the filter stage only")
+        elif self.free_swing is not None:
+            raise EvolutionError("free_swing (the gait-keeping objective) is for the filter stage only")
 
     @classmethod
     def paper_filter(cls, **kw) -> "EvolutionConfig":
@@ -138,6 +146,21 @@ class EvolutionConfig:
         if unknown:
             raise EvolutionError(f"unknown configuration fields {sorted(unknown)}")
         return cls(**d)
+
+
+def measured_free_swing(cpg, body: str, surrogate: str | None) -> float:
+    """The CPG's free leg swing, measured as the filter evaluation will measure its swing under beats.
+
+    Disembodied for the surrogate, on the body otherwise; 0 when the CPG does not oscillate.
+    """
+    if surrogate == "disembodied":
+        from corob.disembodied import free_swing
+
+        return free_swing(cpg)
+    from corob.body import Body
+    from corob.evaluate import natural_gait
+
+    return natural_gait(cpg, Body(body))[1]
 
 
 def _rng(seed: int, *key) -> np.random.Generator:
@@ -313,7 +336,8 @@ def _log_row(gen: int, evals: int, fitness: list, wall_s: float) -> dict:
 def _progress(state: RunState, rate: float) -> None:
     row = state.logbook[-1]
     cfg = state.config
-    names = [f"F{k + 1}" for k in range(4)] if cfg.stage == "cpg" else [f"HQ@{r:g}" for r in cfg.ratios]
+    tag = "HQG" if cfg.free_swing is not None else "HQ"  # G: times the gait kept
+    names = [f"F{k + 1}" for k in range(4)] if cfg.stage == "cpg" else [f"{tag}@{r:g}" for r in cfg.ratios]
     best = "  ".join(f"{n} {v:7.3f}" for n, v in zip(names, row["max"]))
     tty = sys.stderr.isatty()
     last = state.generation + 1 == state.config.generations

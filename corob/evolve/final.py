@@ -7,7 +7,8 @@ Fitness found during evolution is a single noisy draw that NSGA-III rewards for 
 * CPG runs: F1..F4, median of 15; then the F*_m picks.
 * Filter runs: H and Q kept apart (MODEL 11, do differently 2) at the five final ratios,
   median of 5; the best filter is the one with the highest mean Q whose H is at least
-  0.75 at every ratio (MODEL 5).
+  0.75 at every ratio (MODEL 5) and whose gait keeps at least half its free swing under the
+  beats at every ratio (corob: a filter that silences the CPG scores Q = 1 on the ripple).
 """
 
 from __future__ import annotations
@@ -16,15 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
+from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
 from corob.evolve import parallel
-from corob.evolve.engine import _write_atomic, load_run
+from corob.evolve.engine import _write_atomic, load_run, measured_free_swing
 from corob.evolve.select import select_fm, unique_genomes
 
-__all__ = ["finalize", "FINAL", "PICKS", "UPRIGHT_H"]
+__all__ = ["finalize", "screen_filters", "FINAL", "PICKS", "FILTER_RULE"]
 
 FINAL = "final.json"
 PICKS = "picks.json"
-UPRIGHT_H = 0.75  # the paper's best-filter rule keeps H >= 0.75 (MODEL 5)
+FILTER_RULE = (f"highest mean Q with H >= {UPRIGHT_H} and swing ratio >= {MIN_SWING_RATIO} at every ratio")
 
 
 def _reeval_cpg(task):
@@ -45,37 +47,69 @@ def _reeval_filter(task):
     from corob.evaluate import FILTER_RATIOS_FINAL, evaluate_filter
     from corob.evolve.engine import EvolutionConfig
 
-    cfg_json, alleles, seed, repeats = task
+    cfg_json, alleles, seed, repeats, free_swing = task
     cfg = EvolutionConfig.from_json(cfg_json)
     fr = evaluate_filter(cfg.cpg, alleles, parallel._body(cfg.body), t0_s=cfg.t0_s, ratios=FILTER_RATIOS_FINAL,
                          seed=seed, repeats=repeats, jitter=cfg.jitter)
     return {"alleles": list(alleles), "ratios": list(fr.ratios), "H": list(fr.height), "T_out_s": list(fr.t_out_s),
-            "Q": list(fr.q), "sigma0": fr.sigma0, "mean_q": float(np.mean(fr.q))}
+            "Q": list(fr.q), "sigma0": fr.sigma0, "mean_q": float(np.mean(fr.q)),
+            "swing_ratio": [w / free_swing if free_swing > 0 else 0.0 for w in fr.swing]}
+
+
+def screen_filters(cfg, genomes, *, seed: int = 111, repeats: int = 3) -> list[float]:
+    """Each filter's mean score on the disembodied surrogate at the five final ratios (median of ``repeats``).
+
+    The score per ratio is the run's objective (Q, times the gait kept when ``cfg.free_swing``
+    is set).  Evolution trains on three ratios and soon scores 1 there for most of the
+    population, so its fitness cannot tell which filters also entrain at 0.786 and 1.272 T0;
+    this screen can, in one batch (about a second for 92 filters).
+    """
+    from corob.disembodied import filter_scores
+    from corob.evaluate import FILTER_RATIOS_FINAL
+
+    per_seed = []
+    for j in range(repeats):
+        s = seed + 3 * len(FILTER_RATIOS_FINAL) * j  # seed + 3k (+1, +2) per ratio k: no overlap between repeats
+        sc = filter_scores(cfg.cpg, genomes, t0_s=cfg.t0_s, ratios=FILTER_RATIOS_FINAL, seeds=[s] * len(genomes),
+                           jitter=cfg.jitter)
+        per_seed.append([x.objectives(cfg.free_swing) for x in sc])
+    med = np.median(np.asarray(per_seed, dtype=float), axis=0)  # (filters, ratios)
+    return [float(m) for m in med.mean(axis=1)]
 
 
 def finalize(out, *, repeats: int | None = None, seed: int = 111, workers: int | None = None,
              backend: str = "processes", address: str | None = None, top: int | None = None) -> dict:
     """Re-evaluate the unique genomes of a run's population and pick from them.
 
-    Writes ``final.json`` (every unique genome re-evaluated, or the ``top`` best by their
-    mean evolution fitness) and ``picks.json`` in the run folder; returns the picks document.
-    A filter run evolved with the disembodied surrogate re-scores its 20 best embodied unless
-    ``top`` says otherwise (the surrogate's ranking holds up embodied, benchmarks/filter_surrogate.py).
+    Writes ``final.json`` (every unique genome re-evaluated, or the ``top`` best) and
+    ``picks.json`` in the run folder; returns the picks document.  A filter run evolved with the
+    disembodied surrogate re-scores its 20 best embodied unless ``top`` says otherwise, ranked by
+    :func:`screen_filters` (the surrogate's ranking holds up embodied, benchmarks/filter_surrogate.py);
+    other runs rank by their mean evolution fitness.
     """
     out = Path(out)
     state = load_run(out)
     cfg = state.config
     genomes, fits = unique_genomes(state.population, state.fitness)
-    if top is None and cfg.stage == "filter" and cfg.surrogate == "disembodied":
+    surrogate_filter = cfg.stage == "filter" and cfg.surrogate == "disembodied"
+    if top is None and surrogate_filter:
         top = 20
     if top is not None:
-        order = sorted(range(len(genomes)), key=lambda i: -sum(fits[i]) / len(fits[i]))[:top]
+        if surrogate_filter:
+            score = screen_filters(cfg, genomes, seed=seed)
+            order = sorted(range(len(genomes)), key=lambda i: -score[i])[:top]
+        else:
+            order = sorted(range(len(genomes)), key=lambda i: -sum(fits[i]) / len(fits[i]))[:top]
         genomes = [genomes[i] for i in order]
     cj = cfg.to_json()
     if repeats is None:
         repeats = 15 if cfg.stage == "cpg" else 5
-    fn = _reeval_cpg if cfg.stage == "cpg" else _reeval_filter
-    tasks = [(cj, list(g), seed, repeats) for g in genomes]
+    if cfg.stage == "cpg":
+        fn, extra = _reeval_cpg, ()
+    else:
+        # The embodied free gait the swing under the beats is compared with.
+        fn, extra = _reeval_filter, (measured_free_swing(cfg.cpg, cfg.body, None),)
+    tasks = [(cj, list(g), seed, repeats, *extra) for g in genomes]
     with parallel.make_pool(workers, backend, address) as pool:
         rows = pool.map(fn, tasks)
     doc = {"stage": cfg.stage, "body": cfg.body, "seed": seed, "repeats": repeats, "generation": state.generation,
@@ -88,9 +122,9 @@ def finalize(out, *, repeats: int | None = None, seed: int = 111, workers: int |
             {"m": p.m, "z": p.z, "alleles": list(p.alleles), "fitness": list(p.fitness),
              "period_s": by_genome[p.alleles]["period_s"], "gait": by_genome[p.alleles]["gait"]} for p in picks]}
     else:
-        upright = [r for r in rows if min(r["H"]) >= UPRIGHT_H]
-        best = max(upright, key=lambda r: r["mean_q"]) if upright else None
-        result = {"stage": "filter", "rule": "highest mean Q with H >= 0.75 at every ratio",
+        ok = [r for r in rows if min(r["H"]) >= UPRIGHT_H and min(r["swing_ratio"]) >= MIN_SWING_RATIO]
+        best = max(ok, key=lambda r: r["mean_q"]) if ok else None
+        result = {"stage": "filter", "rule": FILTER_RULE, "free_swing": extra[0],
                   "picks": [] if best is None else [best]}
     _write_atomic(out / PICKS, result)
     return result

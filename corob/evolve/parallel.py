@@ -48,7 +48,7 @@ def evaluate_one(task) -> EvalResult:
     fr = evaluate_filter(cfg.cpg, alleles, body, t0_s=cfg.t0_s, ratios=cfg.ratios, seed=seed, repeats=cfg.repeats,
                          jitter=jitter)
     reasons = [r.unstable for r in fr.runs if r.unstable]
-    return EvalResult(tuple(fr.hq), reasons[0] if reasons else None)
+    return EvalResult(fr.objectives(cfg.free_swing), reasons[0] if reasons else None)
 
 
 class LocalPool:
@@ -81,7 +81,7 @@ class LocalPool:
 
             jitter = 0.0 if gen < cfg.noise_free_generations else cfg.jitter
             scores = filter_scores(cfg.cpg, genomes, t0_s=cfg.t0_s, ratios=cfg.ratios, seeds=seeds, jitter=jitter)
-            return [EvalResult(tuple(s.hq)) for s in scores]
+            return [EvalResult(s.objectives(cfg.free_swing)) for s in scores]
         cj = cfg.to_json()
         return self.map(evaluate_one, [(cj, gen, list(g), int(s)) for g, s in zip(genomes, seeds)])
 
