@@ -10,8 +10,9 @@ A preset file (``presets/NAME.json``, ``presets/paper/NAME.json``) holds::
      "provenance": {"source": ..., "command": ..., "seed": ..., "corob_version": ...},
      "notes": "..."}
 
-Presets are looked up in ``$COROB_PRESETS`` (if set) and in the ``presets/`` folder beside
-the ``corob`` package (a clone of the repository).
+Presets are looked up in ``$COROB_PRESETS`` (if set), in the ``presets/`` folder beside the
+``corob`` package (a clone of the repository), and in the installed data package
+``corob_presets`` (the same folder, shipped in the wheel).
 """
 
 from __future__ import annotations
@@ -83,12 +84,23 @@ class Preset:
 
 
 def search_path() -> list[Path]:
+    """Where presets are looked for, first match wins: ``$COROB_PRESETS``, a clone's ``presets/``,
+    then the installed ``corob_presets`` data package (a wheel install; the same folder in a clone)."""
+    import importlib.util
+
     dirs = []
     env = os.environ.get("COROB_PRESETS")
     if env:
         dirs.append(Path(env))
     dirs.append(Path(__file__).resolve().parent.parent / "presets")
-    return [d for d in dirs if d.is_dir()]
+    spec = importlib.util.find_spec("corob_presets")
+    if spec is not None and spec.submodule_search_locations:
+        dirs.extend(Path(p) for p in spec.submodule_search_locations)
+    out: list[Path] = []
+    for d in dirs:
+        if d.is_dir() and d.resolve() not in [o.resolve() for o in out]:
+            out.append(d)
+    return out
 
 
 def _files() -> dict[str, Path]:
