@@ -58,7 +58,9 @@ __all__ = [
     "EntrainmentScores",
     "entrainment_scores",
     "leg_swing",
+    "swing_ratio",
     "gait_kept",
+    "filter_objectives",
     "limb_locking",
     "stimulated_run_scores",
     "UPRIGHT_H",
@@ -609,6 +611,14 @@ UPRIGHT_H = 0.75
 MIN_SWING_RATIO = 0.5
 
 
+def swing_ratio(swing, free_swing) -> float:
+    """The gait's swing under a stimulus over its free swing (:func:`leg_swing` of each); 0 without a free gait.
+
+    Near 0: the stimulus silences the CPG; near 1 or above: the gait is kept (or enlarged).
+    """
+    return float(swing / free_swing) if free_swing > 0 else 0.0
+
+
 def gait_kept(swing, free_swing) -> float:
     """How much of its free gait a CPG keeps under a stimulus: min(1, swing / free_swing), in [0, 1].
 
@@ -617,9 +627,14 @@ def gait_kept(swing, free_swing) -> float:
     because Q rewards a locked period however small the oscillation.  0 when there is no
     free gait to keep.
     """
-    if not free_swing > 0:
-        return 0.0
-    return float(min(1.0, max(0.0, swing / free_swing)))
+    return min(1.0, max(0.0, swing_ratio(swing, free_swing)))
+
+
+def filter_objectives(height, q, swing, free_swing: float | None = None) -> tuple:
+    """Per ratio H_k Q_k (MODEL 5), or H_k Q_k min(1, swing_k / free_swing) (corob's gait-keeping objective)."""
+    if free_swing is None:
+        return tuple(float(h * qq) for h, qq in zip(height, q))
+    return tuple(float(h * qq * gait_kept(w, free_swing)) for h, qq, w in zip(height, q, swing))
 
 
 def stimulated_run_scores(u, stimulus_period_steps: int, ratio: float, t0_s: float, sigma0: float = 0.0):

@@ -150,6 +150,7 @@ def _ratios(text: str) -> tuple:
 
 
 def _cmd_evaluate(args) -> int:
+    from corob import analysis
     from corob.body import Body
     from corob.evaluate import evaluate_cpg, evaluate_filter, natural_gait
 
@@ -173,7 +174,7 @@ def _cmd_evaluate(args) -> int:
                              repeats=args.filter_repeats, jitter=args.jitter)
         out["filter"] = {"genome": str(filt), "t0_s": t0, "sigma0": fr.sigma0, "ratios": list(fr.ratios),
                          "H": list(fr.height), "T_out_s": list(fr.t_out_s), "Q": list(fr.q), "HQ": list(fr.hq),
-                         "free_swing": free, "swing_ratio": [w / free if free > 0 else 0.0 for w in fr.swing]}
+                         "free_swing": free, "swing_ratio": [analysis.swing_ratio(w, free) for w in fr.swing]}
     if args.json:
         print(json.dumps(out))
         return 0

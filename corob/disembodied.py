@@ -93,9 +93,7 @@ class FilterScore:
 
     def objectives(self, free_swing: float | None = None) -> tuple:
         """As :meth:`corob.evaluate.FilterResult.objectives`, with H = 1."""
-        from corob.evaluate import filter_objectives
-
-        return filter_objectives([1.0] * len(self.q), self.q, self.swing, free_swing)
+        return analysis.filter_objectives([1.0] * len(self.q), self.q, self.swing, free_swing)
 
 
 def filter_scores(cpg_genome, filters, *, t0_s: float, ratios, seeds, jitter: float = 0.0, frames: int = 400,

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from corob import analysis, units
-from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
+from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H, filter_objectives
 from corob.body import Body
 from corob.cpg import CPG
 from corob.robot import RAMP_FRAMES, Robot
@@ -373,16 +373,6 @@ def sigma0(genome, filter, *, seed: int = 111, steps: int = 4801, i_dc: float = 
     cpg = CPG(genome, filter)
     _, _, out = cpg.record_all(cpg.initial_state(seed), steps, i_dc)
     return analysis.sigma0(out)
-
-
-def filter_objectives(height, q, swing, free_swing: float | None = None) -> tuple:
-    """Per ratio H_k Q_k (MODEL 5), or H_k Q_k min(1, swing_k / free_swing) (corob's gait-keeping objective).
-
-    The factor keeps the evolution from silencing the CPG (see :func:`corob.analysis.gait_kept`).
-    """
-    if free_swing is None:
-        return tuple(float(h * qq) for h, qq in zip(height, q))
-    return tuple(float(h * qq * analysis.gait_kept(w, free_swing)) for h, qq, w in zip(height, q, swing))
 
 
 @dataclass(frozen=True)

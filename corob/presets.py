@@ -22,6 +22,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from corob import analysis
 from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
 from corob.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
 
@@ -212,7 +213,7 @@ def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_re
             "mean_Q": float(np.mean(fr.q)), "sigma0": fr.sigma0, "repeats": repeats,
             # The gait's swing under the beats over its free swing: near 0 means the filter
             # silences the CPG (a perfect Q of the leftover ripple), near 1 that it entrains it.
-            "swing_ratio": [w / free_swing if free_swing > 0 else 0.0 for w in fr.swing],
+            "swing_ratio": [analysis.swing_ratio(w, free_swing) for w in fr.swing],
             "Q_runs": [[r.q for r in fr.runs[k * per:(k + 1) * per]] for k in range(len(ratios))],
             "H_runs": [[r.height for r in fr.runs[k * per:(k + 1) * per]] for k in range(len(ratios))],
         }

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from corob import analysis
 from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
 from corob.evolve import parallel
 from corob.evolve.engine import _write_atomic, load_run, measured_free_swing
@@ -53,7 +54,7 @@ def _reeval_filter(task):
                          seed=seed, repeats=repeats, jitter=cfg.jitter)
     return {"alleles": list(alleles), "ratios": list(fr.ratios), "H": list(fr.height), "T_out_s": list(fr.t_out_s),
             "Q": list(fr.q), "sigma0": fr.sigma0, "mean_q": float(np.mean(fr.q)),
-            "swing_ratio": [w / free_swing if free_swing > 0 else 0.0 for w in fr.swing]}
+            "swing_ratio": [analysis.swing_ratio(w, free_swing) for w in fr.swing]}
 
 
 def screen_filters(cfg, genomes, *, seed: int = 111, repeats: int = 3) -> list[float]:
