@@ -325,7 +325,7 @@ def _cmd_presets(args) -> int:
             raise UsageError("no presets/ folder found; set COROB_PRESETS to one")
         written = presets.build_run_presets(args.from_run, out / "corob", filter_gens=args.filter_gens,
                                             filter_pop=args.filter_pop, repeats=args.repeats, workers=args.workers,
-                                            progress=True)
+                                            min_presets=args.min_presets, progress=True)
         print(f"wrote {len(written)} presets: " + ", ".join(p.stem for p in written))
         print(f"default preset (upright, keeps its gait, best mean Q): {presets.write_default(out)}")
         return 0
@@ -476,6 +476,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="make presets from a CPG run's F*_m picks (evolves their filters; upright ones kept)")
     pr.add_argument("--set-default", action="store_true",
                     help="apply the default rule (upright at every ratio, keeps its gait, best mean Q) to presets/DEFAULT")
+    pr.add_argument("--min-presets", type=int, default=3,
+                    help="with --from-run: try further genomes of the run after the F*_m picks until this many are kept")
     pr.add_argument("--filter-gens", type=int, default=150)
     pr.add_argument("--filter-pop", type=int, default=92)
     pr.add_argument("--workers", type=int, default=None)

@@ -259,20 +259,43 @@ def build_paper_presets(out_dir, *, seed: int = 111, repeats: int = 5, names=Non
     return written
 
 
+def _run_candidates(run_dir: Path, picks: dict):
+    """(tag, how it was chosen, alleles): the F*_m picks, then the other re-evaluated genomes with
+    every F_m >= 0 by their sum F1 + .. + F4 (the F*_m score at z = 0)."""
+    from corob.evolve.final import FINAL
+
+    for p in picks["picks"]:
+        yield f"m{p['m']}", f"F*_m pick m={p['m']}", p["alleles"]
+    final = run_dir / FINAL
+    if not final.exists():
+        return
+    chosen = {tuple(p["alleles"]) for p in picks["picks"]}
+    rest = [r for r in json.loads(final.read_text())["genomes"]
+            if min(r["fitness"]) >= 0 and tuple(r["alleles"]) not in chosen]
+    rest.sort(key=lambda r: -sum(r["fitness"]))
+    for k, r in enumerate(rest, 1):
+        yield f"r{k}", f"rank {k} by F1+..+F4 of the re-evaluated genomes with every F_m >= 0, after the F*_m picks", \
+            r["alleles"]
+
+
 def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: int = 150, seed: int = 1,
                       repeats: int = 5, workers: int | None = None, min_height: float = UPRIGHT_H,
-                      min_swing: float = MIN_SWING_RATIO, progress: bool = False) -> list[Path]:
+                      min_swing: float = MIN_SWING_RATIO, min_presets: int = 3, max_extra: int = 4,
+                      progress: bool = False) -> list[Path]:
     """Champions of a corob CPG run as presets: pick, evolve a filter for each pick, keep the upright ones.
 
     ``run_dir`` is a CPG evolution folder; its ``picks.json`` (``corob select``) is made if
     missing.  For each F*_m pick: its natural period on the run's body, a filter evolution
     with the disembodied surrogate (paper settings by default, corob's gait-keeping objective:
-    :attr:`corob.evolve.EvolutionConfig.free_swing`) in ``run_dir/filter-m<M>``,
-    the embodied final re-evaluation of that population (``corob select``), and the best
-    filter upright at every ratio.  A pick is kept as ``out_dir/<run name>-m<M>.json`` when its
-    filter keeps H above ``min_height`` at all five ratios and the gait's swing under the beats
-    at least ``min_swing`` of its free swing (a filter that silences the CPG scores Q = 1 on
-    the leftover ripple while the robot stops); the others are not saved.
+    :attr:`corob.evolve.EvolutionConfig.free_swing`) in ``run_dir/filter-m<M>``, the embodied
+    final re-evaluation of that population (``corob select``), and its best filter.  A pick is
+    kept as ``out_dir/<run name>-m<M>.json`` when its filter keeps H above ``min_height`` at
+    all five ratios and the gait's swing under the beats at least ``min_swing`` of its free
+    swing (a filter that silences the CPG scores Q = 1 on the leftover ripple while the robot
+    stops); the others are not saved.  While fewer than ``min_presets`` are kept, up to
+    ``max_extra`` further genomes of the re-evaluated population follow (by F1 + .. + F4 among
+    those with every F_m >= 0; ``<run name>-r<K>``), since F*_m gives at most four picks and
+    fewer when z runs out before they differ.
     """
     from corob import __version__
     from corob.body import Body
@@ -287,12 +310,17 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
     picks_path = run_dir / PICKS
     picks = json.loads(picks_path.read_text()) if picks_path.exists() else finalize(run_dir, workers=workers)
     written = []
-    for pick in picks["picks"]:
-        cpg = CPGGenome.from_alleles(pick["alleles"])
+    extra = 0
+    for tag, how, alleles in _run_candidates(run_dir, picks):
+        if tag.startswith("r"):
+            if len(written) >= min_presets or extra >= max_extra:
+                break
+            extra += 1
+        cpg = CPGGenome.from_alleles(alleles)
         t0 = natural_period_s(cpg, Body(body), seed=111)
         if t0 <= 0:
             continue  # no natural period: no stimulus period to entrain to
-        fdir = run_dir / f"filter-m{pick['m']}"
+        fdir = run_dir / f"filter-{tag}"
         cfg = EvolutionConfig.paper_filter(cpg=tuple(cpg.alleles), t0_s=t0, body=body, seed=seed,
                                            pop=filter_pop, generations=filter_gens, surrogate="disembodied",
                                            free_swing=measured_free_swing(cpg, body, "disembodied"))
@@ -315,10 +343,10 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
         if min(m["filter_scores"]["swing_ratio"]) < min_swing:
             continue  # it silences the gait rather than entrains it
         preset = Preset(
-            name=f"{run_dir.name}-m{pick['m']}", body=body, cpg=cpg, filter=filt, t0_s=m["t0_s"], gait=m["gait"],
+            name=f"{run_dir.name}-{tag}", body=body, cpg=cpg, filter=filt, t0_s=m["t0_s"], gait=m["gait"],
             fitness=tuple(m["fitness"]), filter_scores=m["filter_scores"], paper=None,
-            provenance={"source": f"corob evolution {run_dir.name}, generation {state.generation + 1}, F*_m pick "
-                                  f"m={pick['m']}; filter: surrogate evolution {fdir.name}",
+            provenance={"source": f"corob evolution {run_dir.name}, generation {state.generation + 1}, {how}; "
+                                  f"filter: surrogate evolution {fdir.name}",
                         "command": f"corob presets --from-run {run_dir}", "seed": 111,
                         "cpg_run_seed": state.config.seed, "filter_run_seed": seed,
                         "corob_version": __version__},

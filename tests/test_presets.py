@@ -122,14 +122,29 @@ def test_a_preset_never_drifts_from_the_code(name, bodies):
 def test_a_corob_run_becomes_presets_of_its_upright_champions(tmp_path):
     """The whole pipeline at a tiny size: CPG run -> F*_m picks -> surrogate filter evolution -> embodied check."""
     from corob.evolve import EvolutionConfig, evolve, load_run
+    from corob.evolve.final import finalize
 
     seed_file = str(paperdata.path("nsga_unity_t4_g200_5_final.txt"))
     run = tmp_path / "cpg-tiny"
     evolve(EvolutionConfig(pop=8, generations=1, repeats=1, seed=2, init_files=(seed_file,)), run, workers=1,
            progress=False)
-    written = presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1)
-    picks = json.loads((run / "picks.json").read_text())["picks"]
-    assert picks and len(written) <= len(picks)
+    picks_doc = finalize(run, repeats=1, workers=1)
+    assert len(picks_doc["picks"]) >= 2
+    # Suppose F*_m had run out of z after the first pick: the other one is now just a genome of
+    # the population with every F_m >= 0, and is tried after the picks when more presets are wanted.
+    dropped = picks_doc["picks"].pop()
+    (run / "picks.json").write_text(json.dumps(picks_doc))
+    picks = picks_doc["picks"]
+    final = json.loads((run / "final.json").read_text())["genomes"]
+    chosen = {tuple(p["alleles"]) for p in picks}
+    rest = sorted((r for r in final if min(r["fitness"]) >= 0 and tuple(r["alleles"]) not in chosen),
+                  key=lambda r: -sum(r["fitness"]))
+    assert rest[0]["alleles"] == dropped["alleles"]
+    written = presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1,
+                                        min_presets=99, max_extra=1)
+    assert len(written) <= len(picks) + 1
+    assert sorted(f.name for f in run.glob("filter-*")) == sorted([f"filter-m{p['m']}" for p in picks] + ["filter-r1"])
+    assert load_run(run / "filter-r1").config.cpg == tuple(dropped["alleles"])
     for path in written:
         p = presets.Preset.from_json(json.loads(path.read_text()), path)
         assert p.body == "normal" and p.filter is not None and p.t0_s > 0
@@ -142,6 +157,6 @@ def test_a_corob_run_becomes_presets_of_its_upright_champions(tmp_path):
     for f in fruns:
         assert load_run(f).config.free_swing > 0
     # A later pass meets the earlier pick's run: resumed when it is the same run, refused when not.
-    presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1)
+    presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1, min_presets=0)
     with pytest.raises(presets.PresetError, match="another configuration"):
         presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1, seed=9)
