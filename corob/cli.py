@@ -129,11 +129,27 @@ def _cmd_champions(args) -> int:
 
 
 def _genomes(args):
-    """The CPG genome and optional filter genome named on the command line."""
+    """The CPG genome and optional filter genome named on the command line (or by ``--preset``).
+
+    Sets ``args.body``: as given, else the preset's, else normal.
+    """
+    from corob import presets
     from corob.genome import CPGGenome, FilterGenome, parse_alleles
 
+    if args.preset is not None:
+        if args.genome is not None or args.filter is not None:
+            raise UsageError("give either --preset or --genome/--filter, not both")
+        p = presets.load(args.preset)
+        if args.body is None:
+            args.body = p.body
+        elif args.body != p.body:
+            print(f"corob: note: preset {p.name} was measured on the {p.body} body, running it on {args.body}",
+                  file=sys.stderr)
+        return p.cpg, p.filter
+    if args.body is None:
+        args.body = "normal"
     if args.genome is None:
-        raise UsageError("give a CPG genome: --genome 3,9,4,... (32 alleles in 1..10)")
+        raise UsageError("give a CPG genome: --genome 3,9,4,... (32 alleles in 1..10) or --preset NAME")
     cpg = CPGGenome.from_alleles(parse_alleles(args.genome))
     filt = None if args.filter is None else FilterGenome.from_alleles(parse_alleles(args.filter))
     return cpg, filt
@@ -206,7 +222,7 @@ def _cmd_render(args) -> int:
 
     cpg, filt = _genomes(args)
     if args.ratio is not None and filt is None:
-        raise UsageError("--ratio needs --filter: only a filter hears the stimulus")
+        raise UsageError("--ratio needs a filter (--filter, or a preset with one): only a filter hears the stimulus")
     body = Body(args.body)
     frames = int(round(args.duration / units.DECISION_S))
     if args.schedule == "cpg":
@@ -389,9 +405,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=_cmd_champions)
 
     def genome_args(p):
+        p.add_argument("--preset", help="a preset's CPG, filter and body (corob presets lists them)")
         p.add_argument("--genome", help="CPG genome: 32 comma-separated alleles in 1..10")
         p.add_argument("--filter", help="filter genome: 62 comma-separated alleles in 1..10")
-        p.add_argument("--body", default="normal", help="morphology: normal or short")
+        p.add_argument("--body", default=None, help="morphology: normal or short (default: the preset's, else normal)")
         p.add_argument("--seed", type=int, default=111)
 
     e = sub.add_parser("evaluate", help="F1..F4 of a CPG on the MuJoCo body; with --filter, H, T_out, Q per ratio")

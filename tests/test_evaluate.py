@@ -203,6 +203,18 @@ def test_cli_evaluate_with_a_filter_reports_how_much_gait_it_keeps(capsys):
     assert "swing  0.06 of the free gait" in capsys.readouterr().out
 
 
+def test_cli_evaluate_takes_a_preset_with_its_body_and_filter(capsys):
+    from corob.cli import main
+
+    assert main(["evaluate", "--preset", "S3-4", "--repeats", "1", "--ratios", "0.8", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["body"] == "short" and out["filter"]["swing_ratio"][0] > 0.5
+    assert main(["evaluate", "--preset", "S3-4", "--genome", str(N54)]) == 2
+    assert "not both" in capsys.readouterr().err
+    assert main(["evaluate", "--preset", "nope"]) == 2
+    assert "unknown preset 'nope'; available:" in capsys.readouterr().err
+
+
 def test_cli_evaluate_rejects_a_bad_genome_in_one_line(capsys):
     from corob.cli import main
 
