@@ -7,7 +7,9 @@
    wall time of each, and their ratio.
 2. A surrogate-only evolution of ``gens`` generations, then its best ``top`` filters
    re-scored embodied with the same seeds: the surrogate's Q against the embodied Q per
-   ratio (mean absolute difference, share within 0.1) and H.
+   ratio (mean absolute difference, share within 0.1) and H, and the gait-keeping objective's
+   swing ratio (swing under the beats over the free swing, each measured the surrogate's way
+   and the body's way).
 """
 
 from __future__ import annotations
@@ -20,8 +22,9 @@ import numpy as np
 
 from corob import presets
 from corob.body import Body
-from corob.disembodied import filter_scores
-from corob.evaluate import evaluate_filter
+from corob import analysis
+from corob.disembodied import filter_scores, free_swing
+from corob.evaluate import evaluate_filter, natural_gait
 from corob.evolve import EvolutionConfig, evolve
 from corob.evolve.engine import _initial_population, eval_seed
 
@@ -65,12 +68,16 @@ def main():
             top.append(i)
         if len(top) == args.top:
             break
-    diffs, hs, rows = [], [], []
+    free_sur, free_emb = free_swing(p.cpg), natural_gait(p.cpg, body)[1]
+    diffs, hs, rows, swing_d = [], [], [], []
     for i in top:
         g, s = st.population[i], st.seeds[i]
-        sq = filter_scores(p.cpg, [g], t0_s=p.t0_s, ratios=cfg.ratios, seeds=[s])[0].q
+        sc = filter_scores(p.cpg, [g], t0_s=p.t0_s, ratios=cfg.ratios, seeds=[s])[0]
+        sq = sc.q
         emb = evaluate_filter(p.cpg, g, body, t0_s=p.t0_s, ratios=cfg.ratios, seed=s)
         diffs.extend(abs(a - b) for a, b in zip(sq, emb.q))
+        swing_d.extend(abs(analysis.swing_ratio(a, free_sur) - analysis.swing_ratio(b, free_emb))
+                       for a, b in zip(sc.swing, emb.swing))
         hs.extend(emb.height)
         rows.append((np.mean(sq), np.mean(emb.q), min(emb.height)))
     d = np.array(diffs)
@@ -80,6 +87,9 @@ def main():
         print(f"  mean Q surrogate {sq:.3f}   embodied {eq:.3f}   min H {h:.2f}")
     print(f"  |Q_surrogate - Q_embodied| per ratio: mean {d.mean():.3f}, within 0.1 for {np.mean(d <= 0.1):.0%}; "
           f"upright (H > 0.75) at every ratio: {sum(r[2] > 0.75 for r in rows)}/{len(rows)}")
+    sd = np.array(swing_d)
+    print(f"  swing ratio (free swing {free_sur:.3f} disembodied, {free_emb:.3f} embodied): |surrogate - embodied| "
+          f"mean {sd.mean():.3f}, within 0.1 for {np.mean(sd <= 0.1):.0%}")
 
 
 if __name__ == "__main__":
