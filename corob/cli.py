@@ -366,7 +366,8 @@ def _cmd_presets(args) -> int:
         for p in rows:
             print(json.dumps({**p.to_json(), "default": p.name == default}))
         return 0
-    print(f"{'':2}{'name':10} {'body':6} {'T0 s':>6} {'gait':6} {'F1..F4':>31} {'mean Q':>7} {'min H':>6} {'swing':>6}  filter")
+    w = max(10, *(len(p.name) for p in rows))
+    print(f"{'':2}{'name':{w}} {'body':6} {'T0 s':>6} {'gait':6} {'F1..F4':>31} {'mean Q':>7} {'min H':>6} {'swing':>6}  filter")
     for p in rows:
         fs = p.filter_scores or {}
         f = " ".join(f"{x:7.2f}" for x in p.fitness) if p.fitness else " " * 31
@@ -374,7 +375,7 @@ def _cmd_presets(args) -> int:
         mh = f"{min(fs['H']):6.2f}" if fs.get("H") else "     -"
         sw = f"{min(fs['swing_ratio']):6.2f}" if fs.get("swing_ratio") else "     -"
         t0 = f"{p.t0_s:6.3f}" if p.t0_s else "     -"
-        print(f"{'*' if p.name == default else ' '} {p.name:10} {p.body:6} {t0} {p.gait or '-':6} {f} {mq} {mh} {sw}  "
+        print(f"{'*' if p.name == default else ' '} {p.name:{w}} {p.body:6} {t0} {p.gait or '-':6} {f} {mq} {mh} {sw}  "
               f"{'yes' if p.filter else 'none'}")
     print("\n* the default preset of corob play; swing: the least share of the free gait's swing kept under the "
           "beats (near 0: the filter silences the CPG)")

@@ -340,7 +340,10 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
             continue
         filt = FilterGenome.from_alleles(best["alleles"])
         m = measure(cpg, filt, body, repeats=repeats)
-        if min(m["filter_scores"]["swing_ratio"]) < min_swing:
+        fs = m["filter_scores"]
+        if fs is None or min(fs["H"]) <= min_height:
+            continue  # the recorded figures must meet the rule, not only the selection's
+        if min(fs["swing_ratio"]) < min_swing:
             continue  # it silences the gait rather than entrains it
         preset = Preset(
             name=f"{run_dir.name}-{tag}", body=body, cpg=cpg, filter=filt, t0_s=m["t0_s"], gait=m["gait"],

@@ -160,3 +160,19 @@ def test_a_corob_run_becomes_presets_of_its_upright_champions(tmp_path):
     presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1, min_presets=0)
     with pytest.raises(presets.PresetError, match="another configuration"):
         presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1, seed=9)
+
+
+def test_the_readme_links_figure_6_videos_of_the_default_preset():
+    """The default's headless Figure 6 renders (0.8 and 1.25 x T0) exist where the README links them."""
+    import re
+    from pathlib import Path
+
+    iio = pytest.importorskip("imageio.v3")
+    root = Path(__file__).resolve().parent.parent
+    readme = (root / "README.md").read_text()
+    name = presets.default_name()
+    for ratio in ("0.8", "1.25"):
+        rel = f"docs/media/{name}-fig6-{ratio}.mp4"
+        assert re.search(rf"\]\({re.escape(rel)}\)", readme), f"README does not link {rel}"
+        meta = iio.immeta(root / rel)
+        assert meta.get("duration", 0) >= 20  # the 22 s Figure 6 schedule: beats from 8 s to 16 s

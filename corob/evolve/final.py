@@ -50,8 +50,10 @@ def _reeval_filter(task):
 
     cfg_json, alleles, seed, repeats, free_swing = task
     cfg = EvolutionConfig.from_json(cfg_json)
+    # Isochronous beats (every 4th skipped), as presets record and `corob evaluate` re-measures them:
+    # the pick is judged on the figures it will be shown with.
     fr = evaluate_filter(cfg.cpg, alleles, parallel._body(cfg.body), t0_s=cfg.t0_s, ratios=FILTER_RATIOS_FINAL,
-                         seed=seed, repeats=repeats, jitter=cfg.jitter)
+                         seed=seed, repeats=repeats)
     return {"alleles": list(alleles), "ratios": list(fr.ratios), "H": list(fr.height), "T_out_s": list(fr.t_out_s),
             "Q": list(fr.q), "sigma0": fr.sigma0, "mean_q": float(np.mean(fr.q)),
             "swing_ratio": [analysis.swing_ratio(w, free_swing) for w in fr.swing]}
@@ -61,7 +63,7 @@ def screen_filters(cfg, genomes, *, seed: int = 111, repeats: int = 3) -> list[f
     """Each filter's mean score on the disembodied surrogate at the five final ratios (median of ``repeats``).
 
     The score per ratio is the run's objective (Q, times the gait kept when ``cfg.free_swing``
-    is set).  Evolution trains on three ratios and soon scores 1 there for most of the
+    is set), on the final evaluation's isochronous beats.  Evolution trains on three ratios and soon scores 1 there for most of the
     population, so its fitness cannot tell which filters also entrain at 0.786 and 1.272 T0;
     this screen can, in one batch (about a second for 92 filters).
     """
@@ -71,8 +73,7 @@ def screen_filters(cfg, genomes, *, seed: int = 111, repeats: int = 3) -> list[f
     per_seed = []
     for j in range(repeats):
         s = seed + 3 * len(FILTER_RATIOS_FINAL) * j  # seed + 3k (+1, +2) per ratio k: no overlap between repeats
-        sc = filter_scores(cfg.cpg, genomes, t0_s=cfg.t0_s, ratios=FILTER_RATIOS_FINAL, seeds=[s] * len(genomes),
-                           jitter=cfg.jitter)
+        sc = filter_scores(cfg.cpg, genomes, t0_s=cfg.t0_s, ratios=FILTER_RATIOS_FINAL, seeds=[s] * len(genomes))
         per_seed.append([x.objectives(cfg.free_swing) for x in sc])
     med = np.median(np.asarray(per_seed, dtype=float), axis=0)  # (filters, ratios)
     return [float(m) for m in med.mean(axis=1)]
