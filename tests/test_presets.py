@@ -176,3 +176,17 @@ def test_the_readme_links_figure_6_videos_of_the_default_preset():
         assert re.search(rf"\]\({re.escape(rel)}\)", readme), f"README does not link {rel}"
         meta = iio.immeta(root / rel)
         assert meta.get("duration", 0) >= 20  # the 22 s Figure 6 schedule: beats from 8 s to 16 s
+
+
+def test_corobs_own_champions_walk_upright_and_keep_their_gait_on_both_bodies():
+    """At least 3 champions evolved in corob's bodies per morphology, upright and keeping their gait at all
+    five ratios, and at least one per morphology with all of F1..F4 positive (backward at -theta_C, forward
+    at +theta_C)."""
+    own = [presets.load(n) for n in NAMES if presets.load(n).paper is None]
+    for body in ("normal", "short"):
+        mine = [p for p in own if p.body == body and p.filter_scores]
+        ok = [p for p in mine if min(p.filter_scores["H"]) > 0.75 and min(p.filter_scores["swing_ratio"]) >= 0.5
+              and len(p.filter_scores["ratios"]) == 5]
+        assert len(ok) >= 3, (body, [p.name for p in mine])
+        assert any(min(p.fitness) > 0 for p in ok), body
+        assert all("corob evolution" in p.provenance["source"] for p in mine)
