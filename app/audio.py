@@ -126,7 +126,8 @@ def open_output(make_callback, *, device=None, sample_rate=None, channels: int =
     return stream, sr, info["name"]
 
 
-def _close(stream) -> None:
+def close_stream(stream) -> None:
+    """Stop and close a PortAudio stream, best effort (None: nothing to do)."""
     if stream is None:
         return
     try:
@@ -355,7 +356,7 @@ class MicrophoneSource:
             self._offset = clock_offset(stream)
             stream.start()
         except Exception as e:
-            _close(stream)
+            close_stream(stream)
             raise _input_error(f"cannot open audio input device {self.device} ({self.device_name}): {e}") from None
         self._stream = stream
         self._stream_latency = float(stream.latency)
@@ -375,7 +376,7 @@ class MicrophoneSource:
     def stop(self) -> None:
         self._stop_flag.set()
         stream, self._stream = self._stream, None
-        _close(stream)
+        close_stream(stream)
         thread, self._thread = self._thread, None
         if thread is not None:
             thread.join(timeout=2.0)
@@ -565,7 +566,7 @@ class FileSource:
 
     def stop(self) -> None:
         stream, self._stream = self._stream, None
-        _close(stream)
+        close_stream(stream)
 
     def __enter__(self):
         return self
@@ -610,7 +611,7 @@ class FileSource:
         try:
             stream.start()
         except Exception as e:
-            _close(stream)
+            close_stream(stream)
             raise AudioUnavailable(f"cannot start audio output ({e})") from None
         self._stream = stream
         self.audio_status = f"playing on {name}"

@@ -334,25 +334,24 @@ class Metronome:
     # -- the audible click -------------------------------------------------------------------
 
     def _close_output(self) -> None:
+        from app.audio import close_stream
+
         stream, self._stream = self._stream, None
-        if stream is not None:
-            try:
-                stream.stop()
-                stream.close()
-            except Exception:  # a device that vanished mid-run; closing is best effort
-                pass
+        close_stream(stream)
 
     def _open_output(self) -> bool:
-        from app.audio import AudioUnavailable, OutputClock, open_output
+        from app.audio import AudioUnavailable, OutputClock, close_stream, open_output
 
         try:
             stream, sr, name = open_output(self._callback_factory, device=self.device, blocksize=self.OUTPUT_BLOCK)
-            self._clock = OutputClock(stream, sr, self.OUTPUT_BLOCK, self._t0)
-            stream.start()
         except AudioUnavailable as e:
             self.audio_status = f"silent: {e}"
             return False
+        try:
+            self._clock = OutputClock(stream, sr, self.OUTPUT_BLOCK, self._t0)
+            stream.start()
         except Exception as e:  # PortAudioError on start: no sound, but the beats still come
+            close_stream(stream)
             self.audio_status = f"silent: cannot start audio output ({e})"
             return False
         self._stream = stream
