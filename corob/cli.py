@@ -128,6 +128,15 @@ def _cmd_champions(args) -> int:
     return 0
 
 
+def _resolve_body(args, preset) -> None:
+    """``args.body`` as given, else the preset's, else normal; a note when it overrides the preset's."""
+    if args.body is None:
+        args.body = preset.body if preset is not None else "normal"
+    elif preset is not None and args.body != preset.body:
+        print(f"corob {args.command}: note: preset {preset.name} was measured on the {preset.body} body, "
+              f"using the {args.body} body", file=sys.stderr)
+
+
 def _genomes(args):
     """The CPG genome and optional filter genome named on the command line (or by ``--preset``).
 
@@ -140,14 +149,9 @@ def _genomes(args):
         if args.genome is not None or args.filter is not None:
             raise UsageError("give either --preset or --genome/--filter, not both")
         p = presets.load(args.preset)
-        if args.body is None:
-            args.body = p.body
-        elif args.body != p.body:
-            print(f"corob: note: preset {p.name} was measured on the {p.body} body, running it on {args.body}",
-                  file=sys.stderr)
+        _resolve_body(args, p)
         return p.cpg, p.filter
-    if args.body is None:
-        args.body = "normal"
+    _resolve_body(args, None)
     if args.genome is None:
         raise UsageError("give a CPG genome: --genome 3,9,4,... (32 alleles in 1..10) or --preset NAME")
     cpg = CPGGenome.from_alleles(parse_alleles(args.genome))
@@ -254,9 +258,12 @@ def _cmd_evolve(args) -> int:
         print(f"{args.run}: generation {st.generation + 1}/{st.config.generations} done, "
               f"{st.evaluations} evaluations in {st.wall_s:.0f} s")
         return 0
-    args.body_given = args.body
-    if args.body is None:
-        args.body = "normal"
+    cpg = preset = None
+    if args.stage == "filter":
+        if args.cpg is None:
+            raise UsageError("the filter stage needs --cpg GENOME (32 alleles) or a preset name")
+        cpg, preset = _cpg_from_arg(args.cpg)  # a preset brings its body and its measured T0
+    _resolve_body(args, preset)
     common = dict(body=args.body, seed=args.seed, init_files=tuple(args.init or ()))
     for name in ("pop", "gens", "repeats", "partitions", "cxpb"):
         v = getattr(args, name)
@@ -268,16 +275,6 @@ def _cmd_evolve(args) -> int:
         from corob.body import Body
         from corob.evaluate import natural_period_s
 
-        if args.cpg is None:
-            raise UsageError("the filter stage needs --cpg GENOME (32 alleles) or a preset name")
-        cpg, preset = _cpg_from_arg(args.cpg)
-        if preset is not None:
-            # A preset brings its body and its measured natural period, unless overridden.
-            if args.body_given is None:
-                common["body"] = args.body = preset.body
-            elif args.body != preset.body:
-                print(f"corob evolve: note: preset {preset.name} was measured on the {preset.body} body, "
-                      f"evolving on {args.body}", file=sys.stderr)
         t0 = args.t0 if args.t0 is not None else (preset.t0_s if preset is not None and args.body == preset.body
                                                   else None)
         if t0 is None:
@@ -332,6 +329,14 @@ def _cmd_select(args) -> int:
     return 0
 
 
+def _report_default(folder) -> int:
+    """Apply the default rule to the presets (writing ``folder/DEFAULT``) and say which won."""
+    from corob import presets
+
+    print(f"default preset (upright, keeps its gait, best mean Q): {presets.write_default(folder)}")
+    return 0
+
+
 def _cmd_presets(args) -> int:
     from corob import presets
 
@@ -343,19 +348,16 @@ def _cmd_presets(args) -> int:
                                             filter_pop=args.filter_pop, repeats=args.repeats, workers=args.workers,
                                             min_presets=args.min_presets, progress=True)
         print(f"wrote {len(written)} presets: " + ", ".join(p.stem for p in written))
-        print(f"default preset (upright, keeps its gait, best mean Q): {presets.write_default(out)}")
-        return 0
+        return _report_default(out)
     if args.build_paper:
         out = presets.search_path()[0] / "paper" if presets.search_path() else None
         if out is None:
             raise UsageError("no presets/ folder found; set COROB_PRESETS to one")
         written = presets.build_paper_presets(out, seed=args.seed, repeats=args.repeats)
         print(f"wrote {len(written)} presets to {out}")
-        print(f"default preset (upright, keeps its gait, best mean Q): {presets.write_default(out.parent)}")
-        return 0
+        return _report_default(out.parent)
     if args.set_default:
-        print(f"default preset (upright, keeps its gait, best mean Q): {presets.write_default()}")
-        return 0
+        return _report_default(None)
     names = presets.available()
     if not names:
         print("no presets found (search path: $COROB_PRESETS, presets/ beside corob)")

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from corob import analysis, units
-from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H, filter_objectives
+from corob.analysis import UPRIGHT_H, filter_objectives
 from corob.body import Body
 from corob.cpg import CPG
 from corob.robot import RAMP_FRAMES, Robot
@@ -39,14 +39,12 @@ __all__ = [
     "evaluate_cpg",
     "FilterRun",
     "FilterResult",
-    "filter_objectives",
     "evaluate_filter",
     "natural_period_s",
     "natural_gait",
     "sigma0",
     "UNSTABLE_FITNESS",
     "UPRIGHT_H",
-    "MIN_SWING_RATIO",
     "FILTER_RATIOS",
     "FILTER_RATIOS_FINAL",
 ]

@@ -28,7 +28,7 @@ from corob.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
 
 __all__ = ["Preset", "PresetError", "search_path", "available", "load", "default_name", "best_filter_record",
            "paper_best_filter", "measure", "build_paper_presets", "build_run_presets", "DEFAULT_NAME",
-           "qualifies_as_default", "choose_default", "write_default"]
+           "entrains_upright", "qualifies_as_default", "choose_default", "write_default"]
 
 #: Marker file content key: the default preset's name is stored in presets/DEFAULT.
 DEFAULT_FILE = "DEFAULT"
@@ -126,17 +126,24 @@ def default_name() -> str:
     return DEFAULT_NAME
 
 
-def qualifies_as_default(p: Preset) -> bool:
-    """Upright at every ratio (H > 0.75) and, where measured, keeping half its free swing under the beats.
+def entrains_upright(filter_scores: dict | None, min_height: float = UPRIGHT_H,
+                     min_swing: float = MIN_SWING_RATIO) -> bool:
+    """A preset's filter scores are upright at every ratio (H above ``min_height``) and, where measured,
+    keep at least ``min_swing`` of the free swing under the beats at every ratio.
 
     The swing guard keeps out filters that win Q by silencing the CPG (:func:`corob.analysis.gait_kept`).
     """
-    fs = p.filter_scores
+    fs = filter_scores
     if not fs:
         return False
-    if min(fs["H"]) <= UPRIGHT_H:
+    if min(fs["H"]) <= min_height:
         return False
-    return "swing_ratio" not in fs or min(fs["swing_ratio"]) >= MIN_SWING_RATIO
+    return "swing_ratio" not in fs or min(fs["swing_ratio"]) >= min_swing
+
+
+def qualifies_as_default(p: Preset) -> bool:
+    """The default's condition: :func:`entrains_upright` with the standard thresholds."""
+    return entrains_upright(p.filter_scores)
 
 
 def choose_default(candidates) -> Preset | None:
@@ -335,16 +342,10 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
         fpicks = finalize(fdir, repeats=repeats, workers=workers)
         if not fpicks["picks"]:
             continue
-        best = fpicks["picks"][0]
-        if min(best["H"]) <= min_height:
-            continue
-        filt = FilterGenome.from_alleles(best["alleles"])
+        filt = FilterGenome.from_alleles(fpicks["picks"][0]["alleles"])
         m = measure(cpg, filt, body, repeats=repeats)
-        fs = m["filter_scores"]
-        if fs is None or min(fs["H"]) <= min_height:
-            continue  # the recorded figures must meet the rule, not only the selection's
-        if min(fs["swing_ratio"]) < min_swing:
-            continue  # it silences the gait rather than entrains it
+        if not entrains_upright(m["filter_scores"], min_height, min_swing):
+            continue  # the recorded figures must meet the rule: upright, and entraining rather than silencing
         preset = Preset(
             name=f"{run_dir.name}-{tag}", body=body, cpg=cpg, filter=filt, t0_s=m["t0_s"], gait=m["gait"],
             fitness=tuple(m["fitness"]), filter_scores=m["filter_scores"], paper=None,

@@ -63,9 +63,9 @@ def screen_filters(cfg, genomes, *, seed: int = 111, repeats: int = 3) -> list[f
     """Each filter's mean score on the disembodied surrogate at the five final ratios (median of ``repeats``).
 
     The score per ratio is the run's objective (Q, times the gait kept when ``cfg.free_swing``
-    is set), on the final evaluation's isochronous beats.  Evolution trains on three ratios and soon scores 1 there for most of the
-    population, so its fitness cannot tell which filters also entrain at 0.786 and 1.272 T0;
-    this screen can, in one batch (about a second for 92 filters).
+    is set), on the final evaluation's isochronous beats.  Evolution trains on three ratios and
+    soon scores 1 there for most of the population, so its fitness cannot tell which filters
+    also entrain at 0.786 and 1.272 T0; this screen can, in one batch (about a second for 92).
     """
     from corob.disembodied import filter_scores
     from corob.evaluate import FILTER_RATIOS_FINAL
