@@ -7,6 +7,7 @@ the 38 CPGs ("champions") whose filters were evolved (MODEL section 8).
 
 from __future__ import annotations
 
+import importlib.resources
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +16,8 @@ from corob.genome import CPGGenome, GenomeFile, read_genome_file
 
 __all__ = ["DATA_DIR", "path", "Champion", "champions", "cpg_alldata", "evolution_final"]
 
-DATA_DIR = Path(__file__).parent / "data" / "paper"
+# corob is a regular package, so files() is a real path here (corob.data.paper is a namespace).
+DATA_DIR = Path(importlib.resources.files("corob") / "data" / "paper")
 BODIES = ("normal", "short")
 _PREFIX = {"normal": "unity", "short": "unityshort"}
 

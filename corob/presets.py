@@ -10,15 +10,17 @@ A preset file (``presets/NAME.json``, ``presets/paper/NAME.json``) holds::
      "provenance": {"source": ..., "command": ..., "seed": ..., "corob_version": ...},
      "notes": "..."}
 
-Presets are looked up in ``$COROB_PRESETS`` (if set), in the ``presets/`` folder beside the
-``corob`` package (a clone of the repository), and in the installed data package
-``corob_presets`` (the same folder, shipped in the wheel).
+Presets are looked up in ``$COROB_PRESETS`` (if set), then in the data package
+``corob.data.presets``: in a clone a link to the repository's ``presets/`` folder, in a wheel
+the same files shipped with it.
 """
 
 from __future__ import annotations
 
+import importlib.resources
 import json
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,7 +30,8 @@ from corob.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
 
 __all__ = ["Preset", "PresetError", "search_path", "available", "load", "default_name", "best_filter_record",
            "paper_best_filter", "measure", "build_paper_presets", "build_run_presets", "DEFAULT_NAME",
-           "entrains_upright", "qualifies_as_default", "choose_default", "write_default"]
+           "entrains_upright", "qualifies_as_default", "choose_default", "write_default", "load_all",
+           "PresetWarning"]
 
 #: Marker file content key: the default preset's name is stored in presets/DEFAULT.
 DEFAULT_FILE = "DEFAULT"
@@ -37,6 +40,10 @@ DEFAULT_NAME = "S3-4"
 
 class PresetError(ValueError):
     """An unknown preset name or a broken preset file."""
+
+
+class PresetWarning(UserWarning):
+    """A preset folder or file that is skipped (the others still work); the CLI shows it as one line."""
 
 
 @dataclass(frozen=True)
@@ -53,13 +60,36 @@ class Preset:
     provenance: dict = field(default_factory=dict)
     notes: str = ""
     path: Path | None = None
+    #: How the preset is played beyond its filter: ``{"adaptive": {...}}`` for corob's adaptive
+    #: time scale (:mod:`corob.adaptive`); None: the fixed CPG, as the paper plays it.
+    play: dict | None = None
+    #: The recorded tempo map (:func:`corob.tempo.coverage_record`): coverage of both ranges and
+    #: each tempo's verdict, as played; None where not measured.
+    tempo: dict | None = None
+
+    @property
+    def adaptive(self):
+        """The play mode's :class:`corob.adaptive.AdaptiveTimeScale`, or None (the fixed CPG)."""
+        from corob.adaptive import AdaptiveTimeScale
+
+        if not self.play or self.play.get("adaptive") is None:
+            return None
+        return AdaptiveTimeScale.from_json(self.play["adaptive"])
+
+    def robot(self, body=None):
+        """A :class:`corob.robot.Robot` playing this preset exactly as recorded (filter, adaptive mode)."""
+        from corob.body import Body
+        from corob.robot import Robot
+
+        return Robot(self.cpg, body if body is not None else Body(self.body), self.filter, adaptive=self.adaptive)
 
     def to_json(self) -> dict:
         return {"name": self.name, "body": self.body, "cpg": list(self.cpg.alleles),
                 "filter": None if self.filter is None else list(self.filter.alleles), "t0_s": self.t0_s,
                 "gait": self.gait, "fitness": None if self.fitness is None else list(self.fitness),
                 "filter_scores": self.filter_scores, "paper": self.paper, "provenance": self.provenance,
-                "notes": self.notes}
+                "notes": self.notes, **({"play": self.play} if self.play else {}),
+                **({"tempo": self.tempo} if self.tempo else {})}
 
     @classmethod
     def from_json(cls, d: dict, path: Path | None = None) -> "Preset":
@@ -71,7 +101,8 @@ class Preset:
                        t0_s=None if d.get("t0_s") is None else float(d["t0_s"]), gait=d.get("gait"),
                        fitness=None if d.get("fitness") is None else tuple(map(float, d["fitness"])),
                        filter_scores=d.get("filter_scores"), paper=d.get("paper"),
-                       provenance=dict(d.get("provenance") or {}), notes=str(d.get("notes") or ""), path=path)
+                       provenance=dict(d.get("provenance") or {}), notes=str(d.get("notes") or ""), path=path,
+                       play=d.get("play"), tempo=d.get("tempo"))
         except KeyError as e:
             raise PresetError(f"{where}preset lacks the field {e.args[0]!r}") from None
         except (GenomeError, TypeError, ValueError) as e:
@@ -85,18 +116,18 @@ class Preset:
 
 
 def search_path() -> list[Path]:
-    """Where presets are looked for, first match wins: ``$COROB_PRESETS``, a clone's ``presets/``,
-    then the installed ``corob_presets`` data package (a wheel install; the same folder in a clone)."""
-    import importlib.util
-
+    """Where presets are looked for, first match wins: ``$COROB_PRESETS``, then the package's
+    ``corob.data.presets`` (in a clone a link to the repository's ``presets/``, resolved; in a
+    wheel the copy shipped with it)."""
     dirs = []
     env = os.environ.get("COROB_PRESETS")
     if env:
-        dirs.append(Path(env))
-    dirs.append(Path(__file__).resolve().parent.parent / "presets")
-    spec = importlib.util.find_spec("corob_presets")
-    if spec is not None and spec.submodule_search_locations:
-        dirs.extend(Path(p) for p in spec.submodule_search_locations)
+        if Path(env).is_dir():
+            dirs.append(Path(env))
+        else:
+            warnings.warn(f"COROB_PRESETS={env} is not a folder; using the presets found without it",
+                          PresetWarning, stacklevel=2)
+    dirs.append(Path(importlib.resources.files("corob") / "data" / "presets").resolve())
     out: list[Path] = []
     for d in dirs:
         if d.is_dir() and d.resolve() not in [o.resolve() for o in out]:
@@ -155,7 +186,7 @@ def choose_default(candidates) -> Preset | None:
 def write_default(folder=None) -> str:
     """Apply :func:`choose_default` to every preset found and name the winner in ``folder/DEFAULT``."""
     folder = Path(folder) if folder is not None else search_path()[0]
-    best = choose_default(load(n) for n in available())
+    best = choose_default(load_all())
     if best is None:
         raise PresetError("no preset qualifies as the default (upright at every ratio, keeping its gait)")
     (folder / DEFAULT_FILE).write_text(best.name + "\n")
@@ -170,10 +201,29 @@ def load(name: str) -> Preset:
         names = ", ".join(files) or "none (no presets/ folder found)"
         raise PresetError(f"unknown preset {name!r}; available: {names}")
     try:
-        doc = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as e:
+        doc = json.loads(p.read_text(encoding="utf-8-sig"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise PresetError(f"{p}: unreadable preset ({e})") from None
-    return Preset.from_json(doc, p)
+    if not isinstance(doc, dict):
+        raise PresetError(f"{p}: broken preset: a preset is a JSON object, got {type(doc).__name__}")
+    preset = Preset.from_json(doc, p)
+    if preset.name != p.stem:
+        # One identity: the listing, DEFAULT and --preset all use the name, lookup the file name.
+        raise PresetError(f"{p}: the preset inside is named {preset.name!r}; a preset's file must be "
+                          f"NAME.json, so rename the file to {preset.name}.json or the name to {p.stem!r}")
+    return preset
+
+
+def load_all() -> list[Preset]:
+    """Every preset that loads, in search-path order; each broken file is skipped with a
+    :class:`PresetWarning` naming it, so one bad file never blocks the others."""
+    out = []
+    for n in available():
+        try:
+            out.append(load(n))
+        except PresetError as e:
+            warnings.warn(f"skipping a preset: {e}", PresetWarning, stacklevel=2)
+    return out
 
 
 def best_filter_record(records, min_height: float = UPRIGHT_H):

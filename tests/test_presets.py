@@ -52,32 +52,34 @@ def test_unknown_and_broken_presets_are_named(tmp_path, monkeypatch):
         presets.load("bad")
 
 
-def test_an_installed_presets_package_is_found(tmp_path, monkeypatch):
-    """A wheel install has no clone beside it: its presets come as the data package corob_presets."""
-    import sys
+def test_presets_are_the_data_package_and_in_a_clone_the_repositorys_folder():
+    """A wheel ships the presets as corob.data.presets; in a clone that package links presets/."""
+    import importlib.resources
+    from pathlib import Path
 
-    pkg = tmp_path / "site" / "corob_presets" / "mine"
-    pkg.mkdir(parents=True)
-    doc = presets.load("S3-4").to_json()
-    (pkg / "WHEEL-1.json").write_text(json.dumps({**doc, "name": "WHEEL-1"}))
-    monkeypatch.syspath_prepend(str(tmp_path / "site"))
-    sys.modules.pop("corob_presets", None)
-    assert presets.load("WHEEL-1").cpg == presets.load("S3-4").cpg
-    sys.modules.pop("corob_presets", None)
+    root = Path(__file__).resolve().parent.parent
+    pkg = Path(importlib.resources.files("corob") / "data" / "presets")
+    assert pkg.resolve() == (root / "presets").resolve()
+    assert presets.search_path()[0] == (root / "presets").resolve()
+    assert presets.load("S3-4").path.resolve().is_relative_to((root / "presets").resolve())
 
 
-def test_the_wheel_ships_every_file_of_the_presets_folder():
+def test_the_wheel_ships_every_file_of_the_presets_and_paper_data_folders():
     import fnmatch
     tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     from pathlib import Path
 
     root = Path(__file__).resolve().parent.parent
     cfg = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
-    assert cfg["package-dir"]["corob_presets"] == "presets" and "corob_presets" in cfg["packages"]
-    globs = cfg["package-data"]["corob_presets"]
-    files = [p.relative_to(root / "presets").as_posix() for p in (root / "presets").rglob("*") if p.is_file()]
-    missed = [f for f in files if not any(fnmatch.fnmatch(f, g) and f.count("/") == g.count("/") for g in globs)]
-    assert files and not missed
+    data = cfg["package-data"]
+    for folder, package in (("presets", "corob.data.presets"), ("corob/data/paper", "corob.data.paper")):
+        files = [p.relative_to(root / folder) for p in (root / folder).rglob("*") if p.is_file()]
+        missed = []
+        for f in files:
+            sub = ".".join((package, *f.parts[:-1]))
+            if sub not in cfg["packages"] or not any(fnmatch.fnmatch(f.name, g) for g in data.get(sub, ())):
+                missed.append(f.as_posix())
+        assert files and not missed, (folder, missed)
 
 
 def test_the_default_preset_is_upright_keeps_its_gait_and_has_the_best_mean_q():
