@@ -1,8 +1,29 @@
 """corob: central pattern generators that fall into step with a rhythm, in a MuJoCo quadruped.
 
-The core library is pure and fast: arrays in, arrays out.  Modules, one concept each:
-``units``, ``genome``, ``neuron``, ``cpg``, ``filter``, ``stimulus``, ``analysis``,
-``body``, ``evaluate``, ``evolve``, ``presets``.
+The core library: it never imports the app layer (``app/``: devices, threads, windows, logging).
+Its modules, one concept each, in layers; a module imports only from its own layer and the
+layers listed before it (``tests/test_structure.py`` checks it):
+
+1. foundations: ``units`` (time bases, angle units), ``errors`` (user errors against bugs),
+   ``checks`` (the valid range of every user-given value);
+2. the model: ``genome``, ``neuron``, ``filter``, ``cpg``, ``stimulus``, ``reference`` (a plain
+   NumPy port of the authors' step, for the exactness tests);
+3. the paper's data: ``paperdata`` (the files shipped in ``corob/data/paper``);
+4. measures: ``analysis`` (period, correlation, gait, Q, sync), ``disembodied`` (CPGs run alone);
+5. the simulation: ``body`` (the MuJoCo quadruped), ``robot`` (a CPG driving a body),
+   ``evaluate`` (schedules, runs and their scores), ``video``;
+6. the store: ``presets`` (champion presets, JSON files in ``presets/``);
+7. evolution: ``evolve`` (NSGA-III, checkpoints, parallel evaluation, the F*_m picks, and the
+   pipelines that build presets from the paper's data and from runs);
+8. the paper's analyses: ``paperstats``;
+9. the command line: ``cli``.
+
+The model and every choice corob makes are described in ``docs/model.md`` (shipped as
+``corob/data/model.md``), which the docstrings cite by section.
 """
 
 __version__ = "0.1.0"
+
+__all__ = ["units", "errors", "checks", "genome", "neuron", "cpg", "filter", "stimulus", "reference", "analysis",
+           "disembodied", "body", "robot", "evaluate", "video", "paperdata", "paperstats", "evolve", "presets", "cli",
+           "__version__"]
