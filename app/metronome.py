@@ -296,6 +296,11 @@ class Metronome:
             raise ValueError(f"duration_s must be a number of seconds >= 0, got {duration_s!r}")
         return np.asarray(_Schedule(self.spec, self.seed).until(float(duration_s)), dtype=np.float64)
 
+    def offline_stream(self):
+        """The exact schedule of :meth:`offline`, generated as it is read: ``until(t_end)`` gives the
+        sounding beats not yet returned before ``t_end``, so a long run holds a few beats, not all."""
+        return _Schedule(self.spec, self.seed)
+
     def start(self, t0: float) -> None:
         self.stop()
         self._t0 = float(t0)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from corob import checks
+
 __all__ = ["add_parser", "run"]
 
 DEFAULT_RRD = "corob-play.rrd"
@@ -23,7 +25,7 @@ class PlayError(Exception):
 
 def add_parser(sub) -> None:
     p = sub.add_parser("play", help="tap or play a rhythm and watch the robot fall into step")
-    p.add_argument("--preset", default=None, help="a preset name (see `corob presets`); default: the default preset")
+    p.add_argument("--preset", default=None, type=checks.nonempty_name, help="a preset name (see `corob presets`); default: the default preset")
     p.add_argument("--genome", help="a CPG genome instead of a preset (32 alleles)")
     p.add_argument("--filter", help="its filter genome (62 alleles)")
     p.add_argument("--body", default=None, help="normal or short (default: the preset's)")
@@ -32,14 +34,14 @@ def add_parser(sub) -> None:
                         "keyboard and mic need real time: a window, or --headless --realtime")
     p.add_argument("--headless", action="store_true", help="no window, no sound: write the .rrd (auto without a display)")
     p.add_argument("--realtime", action="store_true", help="with --headless: pace to the wall clock")
-    p.add_argument("--duration", type=float, default=None, help="seconds (default: 20 headless, endless in a window)")
+    p.add_argument("--duration", type=checks.DURATION_S, default=None, help="seconds (default: 20 headless, endless in a window)")
     p.add_argument("--rrd", default=None, help=f"record to this .rrd file (headless default: {DEFAULT_RRD})")
     p.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
-    p.add_argument("--stim-window", default=None, metavar="ON:OFF",
+    p.add_argument("--stim-window", type=checks.window_arg, default=None, metavar="ON:OFF",
                    help="stimulus only between these times in s (e.g. 8:16, as the paper's Fig 6)")
-    p.add_argument("--i-dc", type=float, default=0.5)
-    p.add_argument("--theta-c", type=float, default=0.0)
-    p.add_argument("--seed", type=int, default=111)
+    p.add_argument("--i-dc", type=checks.I_DC, default=0.5)
+    p.add_argument("--theta-c", type=checks.THETA_C, default=0.0)
+    p.add_argument("--seed", type=checks.SEED, default=111)
     p.set_defaults(func=run)
 
 
@@ -49,18 +51,20 @@ def _robot_spec(args):
 
     if args.filter and not args.genome:
         raise PlayError("--filter needs --genome (a preset brings its own filter)")
+    if args.preset is not None and args.genome:
+        raise PlayError("give either --preset or --genome/--filter, not both")
     if args.genome:
         cpg = CPGGenome.from_alleles(parse_alleles(args.genome))
         filt = FilterGenome.from_alleles(parse_alleles(args.filter)) if args.filter else None
         return [("custom", cpg, filt, args.body or "normal", None)]
-    names = presets.available()
     first = args.preset or presets.default_name()
     try:
         p = presets.load(first)
     except presets.PresetError as e:
         raise PlayError(str(e)) from None
     # "Next preset" cycles through the presets of the same body: the window's model is fixed.
-    order = [p] + [q for q in (presets.load(n) for n in names if n != p.name) if q.body == p.body]
+    # A broken preset file is skipped with a warning (presets.load_all), never blocking this one.
+    order = [p] + [q for q in presets.load_all() if q.name != p.name and q.body == p.body]
     return [(q.name, q.cpg, q.filter, args.body or q.body, q.t0_s) for q in order]
 
 
@@ -132,6 +136,20 @@ class _Windowed:
     def offline(self, duration_s):
         return self._keep(self.source.offline(duration_s))
 
+    def offline_stream(self):
+        """The inner source's lazy schedule (:meth:`app.metronome.Metronome.offline_stream`), windowed; or None."""
+        make = getattr(self.source, "offline_stream", None)
+        inner = make() if make is not None else None
+        return None if inner is None else _KeptStream(inner, self._keep)
+
+
+class _KeptStream:
+    def __init__(self, inner, keep):
+        self.inner, self.keep = inner, keep
+
+    def until(self, t_end):
+        return list(self.keep(self.inner.until(t_end)))
+
 
 def run(args) -> int:
     from corob import units
@@ -149,6 +167,14 @@ def run(args) -> int:
         headless = True
     if args.realtime and not headless:
         raise PlayError("--realtime is for --headless runs; the window always runs in real time")
+    rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn else None)
+    if rrd is not None:
+        from app.rerun_log import check_rrd
+
+        try:
+            check_rrd(rrd)  # before anything runs
+        except ValueError as e:
+            raise PlayError(str(e)) from None
     specs = _robot_spec(args)
     name, cpg, filt, body_name, t0 = specs[0]
     if filt is None:
@@ -162,13 +188,8 @@ def run(args) -> int:
         raise PlayError(f"--input {args.input} needs real time: a window, or --headless --realtime")
     source = _source(args.input, t0, args.seed, headless=headless)
     if args.stim_window:
-        try:
-            on, off = (float(x) for x in args.stim_window.split(":"))
-        except ValueError:
-            raise PlayError(f"--stim-window must be ON:OFF seconds, e.g. 8:16, got {args.stim_window!r}") from None
-        source = _Windowed(source, on, off)
+        source = _Windowed(source, *args.stim_window)
     duration = args.duration if args.duration is not None else (20.0 if headless else None)
-    rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn else None)
     sinks = []
     logger = None
     if rrd or args.spawn:
@@ -200,7 +221,7 @@ def run(args) -> int:
                             title_lines=[f"corob: {name} ({body_name})", f"input: {source.name}"])
         except RuntimeError:
             if logger is not None:
-                logger.close()
+                logger.discard()  # nothing was recorded: the user's file stays as it was
             raise
         sinks.append(viewer)
         session.lock = viewer.lock

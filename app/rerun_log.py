@@ -27,7 +27,7 @@ import numpy as np
 from corob import units
 from corob.body import LIMBS
 
-__all__ = ["RerunLogger", "ENTITY_PATHS", "blueprint"]
+__all__ = ["RerunLogger", "ENTITY_PATHS", "blueprint", "check_rrd"]
 
 _JOINTS = [f"{limb}_{j}" for j in ("HAA", "HFE", "KFE") for limb in LIMBS]  # rows hip, leg, knee
 _NEURONS = [f"{limb}_{n}" for limb in LIMBS for n in ("A", "B", "IN")]
@@ -77,7 +77,10 @@ def blueprint():
 class RerunLogger:
     """Log a session to an .rrd file (``rrd``), a spawned viewer (``spawn``), or both.
 
-    A session sink: :meth:`frame` per decision, :meth:`event` for text.  ``close()`` flushes.
+    A session sink: :meth:`frame` per decision, :meth:`event` for text.  ``close()`` flushes,
+    writes Rerun's footer and only then moves the file into place: until then it is written under
+    a temporary name beside ``rrd``, so a refused, failed or interrupted run never empties a
+    recording the user had, and ``rrd`` always holds a finished file.
     """
 
     def __init__(self, body, *, rrd=None, spawn: bool = False, name: str = "corob", recording_id: str | None = None):
@@ -86,14 +89,17 @@ class RerunLogger:
         self.rec = rr.RecordingStream("corob", recording_id=recording_id)
         if rrd is None and not spawn:
             raise ValueError("RerunLogger needs rrd=PATH or spawn=True")
+        self.rrd = None if rrd is None else check_rrd(rrd)
+        self._tmp = None
         if spawn:
             self.rec.spawn()
-        if rrd is not None:
+        if self.rrd is not None:
+            self._tmp = _temporary(self.rrd)
             if spawn:
                 # Tee to the file too: a second sink on the same stream.
-                self.rec.set_sinks(rr.GrpcSink(), rr.FileSink(str(rrd)))
+                self.rec.set_sinks(rr.GrpcSink(), rr.FileSink(str(self._tmp)))
             else:
-                self.rec.save(str(rrd))
+                self.rec.save(str(self._tmp))
         self.rec.send_blueprint(blueprint())
         self.rec.log("log", rr.TextLog(f"session {name} started"), static=False)
         self._static(body)
@@ -181,8 +187,55 @@ class RerunLogger:
         self.rec.log("log", self.rr.TextLog(text, level=level))
 
     def close(self) -> None:
+        """Flush, write the footer, move the finished file to ``rrd``; safe to call twice."""
+        import os
+
         self.rec.flush()
         try:
             self.rec.disconnect()
         except Exception:  # pragma: no cover - best effort on an already closed sink
             pass
+        tmp, self._tmp = self._tmp, None
+        if tmp is not None and tmp.exists():
+            os.replace(tmp, self.rrd)
+
+    def discard(self) -> None:
+        """Close without keeping anything: the temporary file goes, ``rrd`` is untouched."""
+        tmp, self._tmp = self._tmp, None
+        try:
+            self.rec.disconnect()
+        except Exception:  # pragma: no cover - best effort
+            pass
+        if tmp is not None and tmp.exists():
+            tmp.unlink()
+
+
+def check_rrd(rrd):
+    """``rrd`` as a Path if a recording can be written there, else a one-line ValueError (``--rrd``)."""
+    import os
+    from pathlib import Path
+
+    p = Path(rrd)
+    if p.suffix != ".rrd":
+        raise ValueError(f"--rrd must be a file name ending in .rrd, got {str(rrd)!r}")
+    if p.is_dir():
+        raise ValueError(f"--rrd {str(rrd)!r} is a folder; give a file name ending in .rrd")
+    if not p.parent.is_dir():
+        raise ValueError(f"--rrd {str(rrd)!r}: the folder {str(p.parent)!r} does not exist; create it first")
+    if not os.access(p.parent, os.W_OK):
+        raise ValueError(f"--rrd {str(rrd)!r}: the folder {str(p.parent)!r} is not writable")
+    return p
+
+
+def _temporary(path):
+    """A fresh hidden name beside ``path`` (same folder, so the final move is atomic)."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".rrd.part", dir=path.parent)
+    os.close(fd)
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)
+    return Path(tmp)

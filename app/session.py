@@ -287,12 +287,18 @@ class Session:
     def run(self) -> "Session":
         """Run until the duration is reached, ``stop()`` is called or a sink asks to stop."""
         self._reset_in_place(announce=False)
+        self._offline = None  # the lazy onset schedule of a headless run, if the source has one
         self._t0 = time.perf_counter()
         if self.source is not None:
             if self.realtime:
                 self.source.start(self._t0)
             else:
-                self.queue.push(self.source.offline(self.duration_s or 60.0))
+                # A source that schedules lazily (the metronome) is read one decision at a time, so
+                # memory does not grow with the duration; others (a file) give their onsets at once.
+                stream = getattr(self.source, "offline_stream", None)
+                self._offline = stream() if stream is not None else None
+                if self._offline is None:
+                    self.queue.push(self.source.offline(self.duration_s or 60.0))
         # Read after start(): an audio input knows its real stream latency only once it is open.
         latency = float(getattr(self.source, "latency_s", 0.0) or 0.0)
         hint = getattr(self.source, "period_hint_s", None)
@@ -316,6 +322,10 @@ class Session:
                     if self.source is not None and not self.controls.paused:
                         # Sources stamp onsets against the clock zero they were started with.
                         self.queue.push([t - self._shift for t in self.source.poll()])
+                elif self._offline is not None:
+                    t_next = t_frame + units.DECISION_S
+                    self.queue.push(self._offline.until(t_next if self.duration_s is None
+                                                        else min(t_next, self.duration_s)))
                 if self.controls.reset_requested:
                     self.controls.reset_requested = False
                     self._reset_in_place()

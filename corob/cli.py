@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 
+from corob import checks
 from corob.genome import GenomeError
 
 __all__ = ["main"]
@@ -23,6 +24,8 @@ def _cmd_cpg_props(args) -> int:
     from corob.disembodied import cpg_properties
     from corob.genome import read_genome_file
 
+    if args.max_lag is not None and args.max_lag >= args.steps:
+        raise UsageError(f"--max-lag must be below --steps ({args.steps}), got {args.max_lag}")
     f = read_genome_file(args.path)
     alleles = [r.alleles for r in f.records if r.kind == "cpg"]
     if not alleles:
@@ -160,13 +163,18 @@ def _genomes(args):
 
 
 def _ratios(text: str) -> tuple:
+    """``--ratios``: comma-separated stimulus/natural period ratios, each :data:`corob.checks.RATIO`."""
+    parts = [x for x in text.split(",") if x.strip()]
     try:
-        vals = tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise UsageError(f"--ratios must be comma-separated numbers, got {text!r}") from None
-    if not vals or any(not v > 0 for v in vals):
-        raise UsageError(f"--ratios must be positive numbers, got {text!r}")
+        vals = tuple(checks.RATIO(x) for x in parts)
+    except argparse.ArgumentTypeError:
+        vals = ()
+    if not vals:
+        raise argparse.ArgumentTypeError(f"must be comma-separated numbers, each {checks.RATIO.valid}, got {text!r}")
     return vals
+
+
+_ratios.__name__ = "ratios"
 
 
 def _cmd_evaluate(args) -> int:
@@ -175,7 +183,7 @@ def _cmd_evaluate(args) -> int:
     from corob.evaluate import evaluate_cpg, evaluate_filter, natural_gait
 
     cpg, filt = _genomes(args)
-    ratios = _ratios(args.ratios)
+    ratios = args.ratios
     body = Body(args.body)
     res = evaluate_cpg(cpg, body, seed=args.seed, repeats=args.repeats, theta_c_amplitude=args.theta_c)
     out = {"genome": str(cpg), "body": args.body, "seed": args.seed, "repeats": args.repeats,
@@ -224,6 +232,11 @@ def _cmd_render(args) -> int:
     from corob.stimulus import impulse_train, stimulus_period_steps
     from corob.video import record_video
 
+    from corob.video import check_output
+
+    out = check_output(args.out)  # before anything is simulated
+    if args.stim_off is not None and args.stim_off <= args.stim_on:
+        raise UsageError(f"--stim-off must be after --stim-on ({args.stim_on:g} s), got {args.stim_off:g}")
     cpg, filt = _genomes(args)
     if args.ratio is not None and filt is None:
         raise UsageError("--ratio needs a filter (--filter, or a preset with one): only a filter hears the stimulus")
@@ -243,7 +256,7 @@ def _cmd_render(args) -> int:
         on0, on1 = (int(round(x / units.STEP_S)) for x in (args.stim_on, off))
         stim[:on0] = 0.0
         stim[on1:] = 0.0
-    path, r = record_video(cpg, body, sched, args.out, seed=args.seed, filter=filt, stimulus=stim, fps=args.fps,
+    path, r = record_video(cpg, body, sched, out, seed=args.seed, filter=filt, stimulus=stim, fps=args.fps,
                            width=args.width, height=args.height)
     print(f"wrote {path} ({r.frames * units.DECISION_S:.1f} s simulated{', unstable: ' + r.unstable if r.unstable else ''})")
     return 0
@@ -252,12 +265,16 @@ def _cmd_render(args) -> int:
 def _cmd_evolve(args) -> int:
     from corob.evolve import EvolutionConfig, evolve, resume
 
+    checks.check_workers(args.workers, args.oversubscribe)
     if args.stage == "resume":
         st = resume(args.run, workers=args.workers, backend=args.backend, address=args.address,
                     generations=args.gens)
         print(f"{args.run}: generation {st.generation + 1}/{st.config.generations} done, "
               f"{st.evaluations} evaluations in {st.wall_s:.0f} s")
         return 0
+    from corob.evolve.engine import check_run_folder
+
+    check_run_folder(args.out, "--out")  # before anything is measured or written
     cpg = preset = None
     if args.stage == "filter":
         if args.cpg is None:
@@ -311,6 +328,14 @@ def _cpg_from_arg(text: str):
 def _cmd_select(args) -> int:
     from corob.evolve.final import finalize
 
+    from corob.evolve import load_run
+
+    checks.check_workers(args.workers, args.oversubscribe)
+    st = load_run(args.run)
+    if st.generation + 1 < st.config.generations:
+        print(f"corob select: note: {args.run} is unfinished (generation {st.generation + 1} of "
+              f"{st.config.generations}); the picks are from its latest checkpoint. Continue it with: "
+              f"corob evolve resume {args.run}", file=sys.stderr)
     picks = finalize(args.run, repeats=args.repeats, seed=args.seed, workers=args.workers, backend=args.backend)
     if args.json:
         print(json.dumps(picks))
@@ -340,6 +365,7 @@ def _report_default(folder) -> int:
 def _cmd_presets(args) -> int:
     from corob import presets
 
+    checks.check_workers(args.workers, args.oversubscribe)
     if args.from_run:
         out = presets.search_path()[0] if presets.search_path() else None
         if out is None:
@@ -363,7 +389,7 @@ def _cmd_presets(args) -> int:
         print("no presets found (search path: $COROB_PRESETS, presets/ beside corob)")
         return 0
     default = presets.default_name()
-    rows = [presets.load(n) for n in names]
+    rows = presets.load_all()  # a broken file is a warning, never the end of the listing
     if args.json:
         for p in rows:
             print(json.dumps({**p.to_json(), "default": p.name == default}))
@@ -384,44 +410,66 @@ def _cmd_presets(args) -> int:
     return 0
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``corob play: error: argument --i-dc: must be ..., got '1e6'``.
+
+    The usage block argparse prints first would push the one line that matters off a small
+    terminal; ``--help`` still shows it.  Subcommand parsers are of this class too.
+    """
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _workers_args(p) -> None:
+    p.add_argument("--workers", type=checks.workers_arg, default=None,
+                   help=f"parallel evaluations (default: the {checks.available_cores()} cores available)")
+    p.add_argument("--oversubscribe", action="store_true", help="allow --workers above the cores available")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="corob", description="A quadruped robot that falls into step with a rhythm.")
+    p = Parser(prog="corob", description="A quadruped robot that falls into step with a rhythm.")
     sub = p.add_subparsers(dest="command", required=True)
 
     q = sub.add_parser("cpg-props", help="disembodied period, correlation and gait of every CPG genome in a file")
     q.add_argument("path", help="a genome file (the paper's formats, or corob's JSON)")
-    q.add_argument("--i-dc", type=float, default=0.5, help="brain-stem drive I_DC")
-    q.add_argument("--seed", type=int, default=111, help="seed of the initial state")
-    q.add_argument("--burn-in", type=int, default=1000, help="steps before recording")
-    q.add_argument("--steps", type=int, default=3600, help="steps recorded and analysed")
-    q.add_argument("--max-lag", type=int, default=None, help="largest lag searched, in steps (inclusive)")
+    q.add_argument("--i-dc", type=checks.I_DC, default=0.5, help="brain-stem drive I_DC")
+    q.add_argument("--seed", type=checks.SEED, default=111, help="seed of the initial state")
+    q.add_argument("--burn-in", type=checks.BURN_IN, default=1000, help="steps before recording")
+    q.add_argument("--steps", type=checks.CPG_STEPS, default=3600,
+                   help=f"steps recorded and analysed (at most {checks.MAX_CPG_STEPS})")
+    q.add_argument("--max-lag", type=checks.MAX_LAG, default=None, help="largest lag searched, in steps (inclusive)")
     q.add_argument("--json", action="store_true", help="one JSON object a line")
     q.set_defaults(func=_cmd_cpg_props)
 
     c = sub.add_parser("champions", help="the paper's 38 champion CPGs: periods and gaits")
     c.add_argument("--body", choices=("normal", "short"), default=None)
-    c.add_argument("--i-dc", type=float, default=0.5)
-    c.add_argument("--seed", type=int, default=111)
+    c.add_argument("--i-dc", type=checks.I_DC, default=0.5)
+    c.add_argument("--seed", type=checks.SEED, default=111)
     c.add_argument("--json", action="store_true")
     c.add_argument("--embodied", action="store_true", help="evaluate each on its MuJoCo body, beside the paper's F")
-    c.add_argument("--repeats", type=int, default=3, help="evaluations per champion with --embodied")
+    c.add_argument("--repeats", type=checks.REPEATS, default=3, help="evaluations per champion with --embodied")
     c.set_defaults(func=_cmd_champions)
 
     def genome_args(p):
-        p.add_argument("--preset", help="a preset's CPG, filter and body (corob presets lists them)")
+        p.add_argument("--preset", type=checks.nonempty_name,
+                       help="a preset's CPG, filter and body (corob presets lists them)")
         p.add_argument("--genome", help="CPG genome: 32 comma-separated alleles in 1..10")
         p.add_argument("--filter", help="filter genome: 62 comma-separated alleles in 1..10")
         p.add_argument("--body", default=None, help="morphology: normal or short (default: the preset's, else normal)")
-        p.add_argument("--seed", type=int, default=111)
+        p.add_argument("--seed", type=checks.SEED, default=111)
 
     e = sub.add_parser("evaluate", help="F1..F4 of a CPG on the MuJoCo body; with --filter, H, T_out, Q per ratio")
     genome_args(e)
-    e.add_argument("--repeats", type=int, default=3, help="evaluations (seeds seed, seed+1, ...); median reported")
-    e.add_argument("--theta-c", type=float, default=None, help="theta_C amplitude, action units (default: the body's)")
-    e.add_argument("--ratios", default="0.618,1,1.618", help="stimulus period / natural period, comma-separated")
-    e.add_argument("--t0", type=float, default=None, help="natural period in s (default: measured on the body)")
-    e.add_argument("--filter-repeats", type=int, default=1, help="runs per ratio (median)")
-    e.add_argument("--jitter", type=float, default=0.0, help="stimulus jitter, fraction of the period")
+    e.add_argument("--repeats", type=checks.REPEATS, default=3,
+                   help="evaluations (seeds seed, seed+1, ...); median reported")
+    e.add_argument("--theta-c", type=checks.THETA_C_AMPLITUDE, default=None,
+                   help="theta_C amplitude, action units (default: the body's)")
+    e.add_argument("--ratios", type=_ratios, default=(0.618, 1.0, 1.618),
+                   help="stimulus period / natural period, comma-separated (default 0.618,1,1.618)")
+    e.add_argument("--t0", type=checks.T0_S, default=None, help="natural period in s (default: measured on the body)")
+    e.add_argument("--filter-repeats", type=checks.REPEATS, default=1, help="runs per ratio (median)")
+    e.add_argument("--jitter", type=checks.JITTER, default=0.0, help="stimulus jitter, fraction of the period")
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=_cmd_evaluate)
 
@@ -430,17 +478,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="output file: .mp4, .gif or .png")
     r.add_argument("--schedule", choices=("cpg", "constant"), default="constant",
                    help="cpg: the 30 s three-stage evaluation; constant: --i-dc and --theta-c held")
-    r.add_argument("--duration", type=float, default=10.0, help="seconds (constant schedule)")
-    r.add_argument("--i-dc", type=float, default=0.5)
-    r.add_argument("--theta-c", type=float, default=0.0)
-    r.add_argument("--ratio", type=float, default=None, help="stimulate at this ratio of T0 (needs --filter)")
-    r.add_argument("--t0", type=float, default=None, help="natural period in s (default: measured)")
-    r.add_argument("--stim-on", type=float, default=0.0, help="stimulus on at this time, s")
-    r.add_argument("--stim-off", type=float, default=None, help="stimulus off at this time, s")
-    r.add_argument("--skip-every", type=int, default=0, help="drop every n-th impulse (0: none)")
-    r.add_argument("--fps", type=int, default=20)
-    r.add_argument("--width", type=int, default=640)
-    r.add_argument("--height", type=int, default=480)
+    r.add_argument("--duration", type=checks.RENDER_S, default=10.0, help="seconds (constant schedule)")
+    r.add_argument("--i-dc", type=checks.I_DC, default=0.5)
+    r.add_argument("--theta-c", type=checks.THETA_C, default=0.0)
+    r.add_argument("--ratio", type=checks.RATIO, default=None, help="stimulate at this ratio of T0 (needs --filter)")
+    r.add_argument("--t0", type=checks.T0_S, default=None, help="natural period in s (default: measured)")
+    r.add_argument("--stim-on", type=checks.TIME_S, default=0.0, help="stimulus on at this time, s")
+    r.add_argument("--stim-off", type=checks.TIME_S, default=None, help="stimulus off at this time, s")
+    r.add_argument("--skip-every", type=checks.SKIP_EVERY, default=0, help="drop every n-th impulse (0: none)")
+    r.add_argument("--fps", type=checks.FPS, default=20, help="frames per second; must divide the physics rate")
+    r.add_argument("--width", type=checks.PIXELS, default=640)
+    r.add_argument("--height", type=checks.PIXELS, default=480)
     r.set_defaults(func=_cmd_render)
 
     ev = sub.add_parser("evolve", help="NSGA-III evolution of CPGs or filters (resumable)")
@@ -448,22 +496,24 @@ def build_parser() -> argparse.ArgumentParser:
     for stage in ("cpg", "filter"):
         sp = evs.add_parser(stage, help=f"evolve {stage}s")
         sp.add_argument("--body", default=None, help="normal or short (default: the preset's, else normal)")
-        sp.add_argument("--seed", type=int, default=1, help="the one seed that decides the run")
-        sp.add_argument("--out", required=True, help="run folder (checkpoints, logbook)")
-        sp.add_argument("--pop", type=int, default=None)
-        sp.add_argument("--gens", type=int, default=None)
-        sp.add_argument("--repeats", type=int, default=None, help="evaluations per individual (median)")
-        sp.add_argument("--partitions", type=int, default=None, help="NSGA-III reference-point partitions")
-        sp.add_argument("--cxpb", type=float, default=None)
+        sp.add_argument("--seed", type=checks.SEED, default=1, help="the one seed that decides the run")
+        sp.add_argument("--out", required=True, help="run folder (checkpoints, logbook); new or empty")
+        sp.add_argument("--pop", type=checks.POP, default=None)
+        sp.add_argument("--gens", type=checks.GENERATIONS, default=None)
+        sp.add_argument("--repeats", type=checks.REPEATS, default=None, help="evaluations per individual (median)")
+        sp.add_argument("--partitions", type=checks.PARTITIONS, default=None,
+                        help="NSGA-III reference-point partitions")
+        sp.add_argument("--cxpb", type=checks.PROBABILITY, default=None)
         sp.add_argument("--init", nargs="+", help="genome files to seed the initial population")
-        sp.add_argument("--workers", type=int, default=None, help="parallel evaluations (default: all cores)")
+        _workers_args(sp)
         sp.add_argument("--backend", choices=("processes", "ray"), default="processes")
         sp.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
         if stage == "cpg":
-            sp.add_argument("--theta-c", type=float, default=None, help="theta_C amplitude (default: the body's)")
+            sp.add_argument("--theta-c", type=checks.THETA_C_AMPLITUDE, default=None,
+                            help="theta_C amplitude (default: the body's)")
         else:
             sp.add_argument("--cpg", help="the CPG genome (32 alleles) or a preset name")
-            sp.add_argument("--t0", type=float, default=None, help="its natural period in s (default: measured)")
+            sp.add_argument("--t0", type=checks.T0_S, default=None, help="its natural period in s (default: measured)")
             sp.add_argument("--surrogate", choices=("disembodied",), default=None,
                            help="score filters on the disembodied CPG (fast); re-score embodied with corob select")
             sp.add_argument("--objective", choices=("gait", "paper"), default="gait",
@@ -472,17 +522,18 @@ def build_parser() -> argparse.ArgumentParser:
         sp.set_defaults(func=_cmd_evolve)
     sp = evs.add_parser("resume", help="continue a run from its checkpoint")
     sp.add_argument("run")
-    sp.add_argument("--gens", type=int, default=None, help="extend to this many generations")
-    sp.add_argument("--workers", type=int, default=None)
+    sp.add_argument("--gens", type=checks.GENERATIONS, default=None, help="extend to this many generations")
+    _workers_args(sp)
     sp.add_argument("--backend", choices=("processes", "ray"), default="processes")
     sp.add_argument("--address", default=None)
     sp.set_defaults(func=_cmd_evolve)
 
     se = sub.add_parser("select", help="re-evaluate a run's final population and pick (F*_m, best filter)")
     se.add_argument("run")
-    se.add_argument("--repeats", type=int, default=None, help="re-evaluations per genome (default 15 CPG, 5 filter)")
-    se.add_argument("--seed", type=int, default=111)
-    se.add_argument("--workers", type=int, default=None)
+    se.add_argument("--repeats", type=checks.REPEATS, default=None,
+                    help="re-evaluations per genome (default 15 CPG, 5 filter)")
+    se.add_argument("--seed", type=checks.SEED, default=111)
+    _workers_args(se)
     se.add_argument("--backend", choices=("processes", "ray"), default="processes")
     se.add_argument("--json", action="store_true")
     se.set_defaults(func=_cmd_select)
@@ -490,17 +541,17 @@ def build_parser() -> argparse.ArgumentParser:
     pr = sub.add_parser("presets", help="list the champion presets with their key figures")
     pr.add_argument("--json", action="store_true")
     pr.add_argument("--build-paper", action="store_true", help="(re)build presets/paper from the paper's data")
-    pr.add_argument("--seed", type=int, default=111)
-    pr.add_argument("--repeats", type=int, default=5)
+    pr.add_argument("--seed", type=checks.SEED, default=111)
+    pr.add_argument("--repeats", type=checks.REPEATS, default=5)
     pr.add_argument("--from-run", default=None, metavar="RUN",
                     help="make presets from a CPG run's F*_m picks (evolves their filters; upright ones kept)")
     pr.add_argument("--set-default", action="store_true",
                     help="apply the default rule (upright at every ratio, keeps its gait, best mean Q) to presets/DEFAULT")
-    pr.add_argument("--min-presets", type=int, default=3,
+    pr.add_argument("--min-presets", type=checks.COUNT, default=3,
                     help="with --from-run: try further genomes of the run after the F*_m picks until this many are kept")
-    pr.add_argument("--filter-gens", type=int, default=150)
-    pr.add_argument("--filter-pop", type=int, default=92)
-    pr.add_argument("--workers", type=int, default=None)
+    pr.add_argument("--filter-gens", type=checks.GENERATIONS, default=150)
+    pr.add_argument("--filter-pop", type=checks.POP, default=92)
+    _workers_args(pr)
     pr.set_defaults(func=_cmd_presets)
 
     d = sub.add_parser("demo", help="the embedded default job: the paper's champions, analysed")
@@ -513,10 +564,52 @@ def main(argv=None) -> int:
     return dispatch(parser.parse_args(argv))
 
 
+def _terminate_as_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe, point stdout at /dev/null so Python's exit flush cannot complain."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # stdout without a descriptor (captured in a test)
+        pass
+
+
 def dispatch(args, extra_errors=()) -> int:
-    """Run a parsed command; user errors become one line on stderr and exit status 2."""
+    """Run a parsed command; user errors become one line on stderr and exit status 2.
+
+    SIGTERM is turned into KeyboardInterrupt while the command runs, so ``kill`` (a batch
+    system, a closed terminal's job control) unwinds as Ctrl-C does: checkpoints and
+    recordings are finished and moved into place rather than cut off.
+    """
+    import signal
+    import threading
+
+    import warnings
+
+    old = None
+    if threading.current_thread() is threading.main_thread():
+        old = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
+    shown = warnings.showwarning
+
+    def one_line(message, category, filename, lineno, file=None, line=None):
+        from corob.presets import PresetWarning
+
+        if issubclass(category, PresetWarning):
+            print(f"corob {args.command}: warning: {message}", file=sys.stderr)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = one_line
     try:
         return args.func(args)
+    except BrokenPipeError:  # output piped into head and the like; before OSError, which it is
+        _quiet_stdout()
+        return 0
     except (GenomeError, UsageError, ValueError, OSError, RuntimeError, *extra_errors) as e:
         # EvolutionError, GenomeError and PresetError are ValueErrors too.
         print(f"corob {args.command}: error: {e}", file=sys.stderr)
@@ -524,9 +617,10 @@ def dispatch(args, extra_errors=()) -> int:
     except KeyboardInterrupt:
         print(f"corob {args.command}: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # output piped into head and the like
-        sys.stderr.close()
-        return 0
+    finally:
+        warnings.showwarning = shown
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
 
 
 if __name__ == "__main__":

@@ -12,9 +12,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from corob import analysis, units
+from corob import analysis, checks, units
 from corob.cpg import BURN_IN_STEPS, initial_cpg_state, pack_cpg, run_batch
 from corob.genome import CPGGenome
+
+#: Bytes of recorded trace per batch of networks in :func:`cpg_properties` (the batch shrinks for long runs).
+_TRACE_BYTES = 256 * 2**20
 
 __all__ = ["CPGProperties", "cpg_properties", "free_swing", "FilterScore", "filter_scores"]
 
@@ -44,8 +47,14 @@ def cpg_properties(genomes, *, i_dc: float = 0.5, seed: int = 111, burn_in: int 
     population kernel ``batch`` networks at a time.
     """
     gs = [g if isinstance(g, CPGGenome) else CPGGenome.from_alleles(g) for g in genomes]
-    if burn_in < 0 or steps < 1:
-        raise ValueError(f"burn_in must be >= 0 and steps >= 1, got {burn_in}, {steps}")
+    i_dc = checks.I_DC.check(i_dc, "i_dc")
+    seed = checks.SEED.check(seed, "seed")
+    burn_in = checks.BURN_IN.check(burn_in, "burn_in")
+    steps = checks.CPG_STEPS.check(steps, "steps")
+    if max_lag is not None:
+        max_lag = checks.MAX_LAG.check(max_lag, "max_lag")
+    # The recorded traces (steps x 12 float64 per network) stay near 256 MB whatever ``steps``.
+    batch = max(1, min(int(batch), _TRACE_BYTES // (steps * 12 * 8)))
     u0, v0 = initial_cpg_state(seed)
     out: list[CPGProperties] = []
     for s in range(0, len(gs), batch):

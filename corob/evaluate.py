@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from corob import analysis, units
+from corob import analysis, checks, units
 from corob.analysis import UPRIGHT_H, filter_objectives
 from corob.body import Body
 from corob.cpg import CPG
@@ -91,7 +91,7 @@ def cpg_schedule(theta_c_amplitude: float, dc=(1.0, 0.5, 0.5, 1.0), stage_frames
     -A through stage 1, then ramps to +A over the first ``ramp_frames`` of stage 2 and holds.
     The burn-in runs at dc[0].
     """
-    a = float(theta_c_amplitude)
+    a = checks.THETA_C_AMPLITUDE.check(theta_c_amplitude, "theta_c_amplitude")
     targets = (-a, a, a)
     n_stages = len(dc) - 1
     i_dc, theta = [], []
@@ -105,6 +105,8 @@ def cpg_schedule(theta_c_amplitude: float, dc=(1.0, 0.5, 0.5, 1.0), stage_frames
 
 def constant_schedule(i_dc: float, theta_c: float, frames: int) -> Schedule:
     """Constant I_DC and theta_C for ``frames`` decisions, burn-in at the same I_DC (one stage)."""
+    i_dc, theta_c = checks.I_DC.check(i_dc, "i_dc"), checks.THETA_C.check(theta_c, "theta_c")
+    frames = checks.Integer(1, meaning="decisions of 0.1 s").check(frames, "frames")
     return Schedule(np.full(frames, float(i_dc)), np.full(frames, float(theta_c)), float(i_dc), frames)
 
 
@@ -337,8 +339,10 @@ def evaluate_cpg(genome, body="normal", *, seed: int = 111, repeats: int = 3,
     ``theta_c_amplitude`` defaults to the body's (0.05 action units for the MuJoCo bodies;
     the paper's 0.015 is :data:`corob.body.PAPER_THETA_C`).
     """
-    if repeats < 1:
-        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    seed = checks.SEED.check(seed, "seed")
+    repeats = checks.REPEATS.check(repeats, "repeats")
+    if theta_c_amplitude is not None:
+        theta_c_amplitude = checks.THETA_C_AMPLITUDE.check(theta_c_amplitude, "theta_c_amplitude")
     b = body if isinstance(body, Body) else Body(body)
     evals = tuple(evaluate_cpg_once(genome, b, seed + i, theta_c_amplitude) for i in range(repeats))
     fit = tuple(float(np.median([e.fitness[k] for e in evals])) for k in range(4))
@@ -356,6 +360,7 @@ def natural_period_s(genome, body="normal", *, seed: int = 111, frames: int = 30
 
 def natural_gait(genome, body="normal", *, seed: int = 111, frames: int = 300) -> tuple[float, float]:
     """(T0 in s, leg swing) of the free gait at I_DC 0.5, theta_C 0: what a stimulus is compared with."""
+    seed = checks.SEED.check(seed, "seed")
     b = body if isinstance(body, Body) else Body(body)
     r = rollout(genome, b, constant_schedule(0.5, 0.0, frames), seed=seed)
     if r.unstable is not None:
@@ -424,8 +429,15 @@ def evaluate_filter(genome, filter, body="normal", *, t0_s: float, ratios=FILTER
     H = mean normalised height; T_out from the neurons with lags up to 2.25 x the stimulus
     period; Q = 1 / (1 + |round(r) - r| / 0.1 + sigma_0 / 0.1), r = 2 T_out / T_in.
     """
-    if not t0_s > 0:
-        raise ValueError(f"t0_s (the natural period in s) must be positive, got {t0_s!r}")
+    t0_s = checks.T0_S.check(t0_s, "t0_s")
+    if isinstance(ratios, (str, bytes)) or not hasattr(ratios, "__iter__"):
+        raise ValueError(f"ratios must be a sequence of numbers, each {checks.RATIO.valid}, got {ratios!r}")
+    ratios = tuple(checks.RATIO.check(r, "each ratio") for r in ratios)
+    if not ratios:
+        raise ValueError(f"ratios must be a sequence of numbers, each {checks.RATIO.valid}, got ()")
+    seed = checks.SEED.check(seed, "seed")
+    repeats = checks.REPEATS.check(repeats, "repeats")
+    jitter = checks.JITTER.check(jitter, "jitter")
     b = body if isinstance(body, Body) else Body(body)
     s0 = sigma0(genome, filter, seed=seed)
     sched = constant_schedule(0.5, 0.0, frames)

@@ -393,9 +393,11 @@ def read_genome_file(path) -> GenomeFile:
     if path.is_dir():
         raise GenomeError(f"{path}: is a folder, not a genome file")
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark (Windows editors) is not content
     except UnicodeDecodeError:
         raise GenomeError(f"{path}: not a text file") from None
+    except OSError as e:
+        raise GenomeError(f"{path}: cannot read it ({e.strerror or e})") from None
     if path.suffix == ".json" or text.lstrip().startswith("{"):
         return _read_json(path, text)
     family = _family(path.name)
@@ -442,7 +444,8 @@ def read_genome_file(path) -> GenomeFile:
                 pending = None
             records.append(GenomeRecord(_check_record(parse_alleles(line), path, i + 1), (), i + 1))
         else:
-            raise GenomeError(f"{path}:{i + 1}: expected a genome [..] or fitness (..) line, got {line[:60]!r}")
+            raise GenomeError(f"{path}:{i + 1}: expected a genome line ([..] or plain comma- or space-separated "
+                              f"alleles) or a fitness (..) line, got {line[:60]!r}")
     if pending is not None:
         records.append(GenomeRecord(pending[0], (), pending[1]))
     if not records:

@@ -8,6 +8,8 @@ here, so the app, the evaluation and the notebooks all feed the filter the same 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.signal import lfilter
 
@@ -25,8 +27,8 @@ def _check_int(name, value, minimum):
 
 def stimulus_period_steps(ratio: float, t0_s: float) -> int:
     """The delivered period in whole CPG steps for a stimulus at ``ratio`` x the natural period ``t0_s``."""
-    if not (t0_s > 0 and ratio > 0):
-        raise ValueError(f"ratio and t0_s must be positive, got ratio={ratio!r}, t0_s={t0_s!r}")
+    if not (math.isfinite(t0_s) and math.isfinite(ratio) and t0_s > 0 and ratio > 0):
+        raise ValueError(f"ratio and t0_s must be positive finite numbers, got ratio={ratio!r}, t0_s={t0_s!r}")
     return units.period_steps(ratio * t0_s)
 
 

@@ -180,7 +180,11 @@ def test_malformed_fitness_line_is_exit_2(capsys, tmp_path):
 
 @pytest.mark.parametrize("args", [["--steps", "0"], ["--burn-in", "-5"]])
 def test_bad_options_are_exit_2(capsys, paper_format_file, args):
-    assert_one_line_error(*run_cli(capsys, "cpg-props", paper_format_file, *args))
+    # Refused where they are parsed (corob.checks), so argparse's SystemExit(2) carries the one line.
+    with pytest.raises(SystemExit) as info:
+        main([str(a) for a in ("cpg-props", paper_format_file, *args)])
+    out, err = capsys.readouterr()
+    assert_one_line_error(info.value.code, out, err, args[0], repr(args[1]))
 
 
 def test_usage_errors_exit_2(capsys):

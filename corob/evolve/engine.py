@@ -34,7 +34,7 @@ from corob.genome import ALLELE_MAX, ALLELE_MIN, CPG_LENGTH, FILTER_LENGTH, Geno
 from corob.evolve import parallel
 
 __all__ = ["EvolutionConfig", "RunState", "evolve", "resume", "load_run", "vary", "select_nsga3",
-           "eval_seed", "CHECKPOINT", "EvolutionError"]
+           "eval_seed", "CHECKPOINT", "EvolutionError", "check_run_folder"]
 
 CHECKPOINT = "checkpoint.json"
 CONFIG = "config.json"
@@ -301,7 +301,41 @@ def load_run(out) -> RunState:
         raise EvolutionError(f"{p}: broken checkpoint ({type(e).__name__}: {e})") from None
     if len(st.population) != cfg.pop or len(st.fitness) != cfg.pop or len(st.seeds) != cfg.pop:
         raise EvolutionError(f"{p}: broken checkpoint (population of {len(st.population)}, expected {cfg.pop})")
+    for i, (g, f) in enumerate(zip(st.population, st.fitness)):
+        if len(g) != cfg.genome_length or any(not ALLELE_MIN <= a <= ALLELE_MAX for a in g):
+            raise EvolutionError(f"{p}: broken checkpoint (member {i} is not a {cfg.stage} genome of "
+                                 f"{cfg.genome_length} alleles in {ALLELE_MIN}..{ALLELE_MAX}: {g})")
+        if len(f) != cfg.n_obj:
+            raise EvolutionError(f"{p}: broken checkpoint (member {i} has {len(f)} objectives, expected {cfg.n_obj})")
+    if not 0 <= st.generation < cfg.generations:
+        raise EvolutionError(f"{p}: broken checkpoint (generation {st.generation} of {cfg.generations})")
     return st
+
+
+def check_run_folder(out, name: str = "out") -> Path:
+    """``out`` as a Path if a new run may start there: missing, empty, or holding only a corob run's
+    configuration from a start that never reached its first checkpoint.  Anything else the user keeps
+    there is refused, never overwritten."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise EvolutionError(f"{name} {str(out)!r} is a file; a run needs a new or empty folder")
+    if (out / CHECKPOINT).exists():
+        raise EvolutionError(f"{out} already holds a run; use resume, or choose another folder")
+    if out.is_dir():
+        foreign = []
+        for e in sorted(out.iterdir()):
+            if e.name == CONFIG and e.is_file():
+                try:
+                    EvolutionConfig.from_json(json.loads(e.read_text()))
+                    continue  # a corob run that stopped before its first checkpoint
+                except (OSError, ValueError, TypeError, KeyError):
+                    pass
+            foreign.append(e.name)
+        if foreign:
+            shown = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
+            raise EvolutionError(f"{name} {str(out)!r} holds files that are not a corob run ({shown}); "
+                                 "choose a new or empty folder")
+    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -352,13 +386,11 @@ def evolve(cfg: EvolutionConfig, out, *, workers: int | None = None, backend: st
     ``stop_after`` stops after that many generations of this call (for tests and budgets);
     the checkpoint can be resumed.
     """
-    out = Path(out)
-    if (out / CHECKPOINT).exists():
-        raise EvolutionError(f"{out} already holds a run; use resume, or choose another folder")
-    out.mkdir(parents=True, exist_ok=True)
-    _write_atomic(out / CONFIG, cfg.to_json())
+    out = check_run_folder(out)
+    pop = _initial_population(cfg)  # reads the --init files: refused before the folder is touched
     with parallel.make_pool(workers, backend, address) as pool:
-        pop = _initial_population(cfg)
+        out.mkdir(parents=True, exist_ok=True)
+        _write_atomic(out / CONFIG, cfg.to_json())
         seeds = [eval_seed(cfg.seed, 0, i) for i in range(cfg.pop)]
         t = time.perf_counter()
         results = pool.evaluate(cfg, 0, pop, seeds)
@@ -378,9 +410,13 @@ def resume(out, *, workers: int | None = None, backend: str = "processes", addre
     out = Path(out)
     state = load_run(out)
     if generations is not None:
+        if isinstance(generations, bool) or not isinstance(generations, int) or generations <= state.generation:
+            raise EvolutionError(f"generations must be a whole number >= the {state.generation + 1} "
+                                 f"generations done in {out}, got {generations!r}")
         state.config = replace(state.config, generations=generations)
-        _write_atomic(out / CONFIG, state.config.to_json())
     with parallel.make_pool(workers, backend, address) as pool:
+        if generations is not None:  # written once everything it needs is known good
+            _write_atomic(out / CONFIG, state.config.to_json())
         return _continue(state, out, pool, progress, stop_after)
 
 

@@ -8,7 +8,6 @@ body per morphology once and reuses it for every evaluation it is sent.
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 from dataclasses import dataclass
 
 __all__ = ["EvalResult", "evaluate_one", "make_pool", "LocalPool"]
@@ -57,9 +56,10 @@ class LocalPool:
     def __init__(self, workers: int | None = None, backend: str = "processes", address: str | None = None):
         if backend not in ("processes", "ray"):
             raise ValueError(f"backend must be 'processes' or 'ray', got {backend!r}")
-        self.workers = workers or os.cpu_count() or 1
-        if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
+        from corob import checks
+
+        # None: every core this process may use; 0 is refused rather than read as "all".
+        self.workers = checks.available_cores() if workers is None else checks.Integer(1).check(workers, "workers")
         self.backend = backend
         self._pool = None
         if backend == "ray":
