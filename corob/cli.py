@@ -1,7 +1,9 @@
 """The ``corob`` command line.  Each subcommand is a thin shell over the library.
 
 Bad input (a broken genome file, an unknown body, ...) is one line on stderr and exit
-status 2, never a traceback.
+status 2, never a traceback (:class:`corob.errors.UserError`). Anything else is a bug in
+corob: the command says so, writes the traceback to a log file and exits with status 1
+(``--debug`` shows the traceback instead).
 """
 
 from __future__ import annotations
@@ -11,13 +13,13 @@ import json
 import sys
 
 from corob import checks
-from corob.genome import GenomeError
+from corob.errors import EXIT_BUG, EXIT_USER_ERROR, UserError
 
-__all__ = ["main"]
+__all__ = ["main", "build_parser", "dispatch", "UsageError"]
 
 
-class UsageError(Exception):
-    """A user error the CLI reports in one line with exit status 2."""
+class UsageError(UserError):
+    """A combination of options the command line refuses (one line, exit status 2)."""
 
 
 def _cmd_cpg_props(args) -> int:
@@ -153,6 +155,7 @@ def _genomes(args):
             raise UsageError("give either --preset or --genome/--filter, not both")
         p = presets.load(args.preset)
         _resolve_body(args, p)
+        args.play_adaptive = p.adaptive  # the preset is run as it is played (corob.adaptive)
         return p.cpg, p.filter
     _resolve_body(args, None)
     if args.genome is None:
@@ -199,7 +202,8 @@ def _cmd_evaluate(args) -> int:
         if t0 <= 0:
             raise UsageError("this CPG has no natural period on this body, so a stimulus period cannot be set")
         fr = evaluate_filter(cpg, filt, body, t0_s=t0, ratios=ratios, seed=args.seed,
-                             repeats=args.filter_repeats, jitter=args.jitter)
+                             repeats=args.filter_repeats, jitter=args.jitter,
+                             adaptive=getattr(args, "play_adaptive", None))
         out["filter"] = {"genome": str(filt), "t0_s": t0, "sigma0": fr.sigma0, "ratios": list(fr.ratios),
                          "H": list(fr.height), "T_out_s": list(fr.t_out_s), "Q": list(fr.q), "HQ": list(fr.hq),
                          "free_swing": free, "swing_ratio": [analysis.swing_ratio(w, free) for w in fr.swing]}
@@ -219,6 +223,42 @@ def _cmd_evaluate(args) -> int:
         print(f"filter: T0 {fo['t0_s']:.4f} s, sigma0 {fo['sigma0']:.3f}")
         for r, h, t, q, w in zip(fo["ratios"], fo["H"], fo["T_out_s"], fo["Q"], fo["swing_ratio"]):
             print(f"  ratio {r:6.3f}: H {h:6.3f}   T_out {t:.4f} s   Q {q:.3f}   swing {w:5.2f} of the free gait's")
+    return 0
+
+
+def _cmd_tempo_map(args) -> int:
+    from corob import presets, tempo
+    from corob.adaptive import AdaptiveTimeScale
+
+    p = presets.load(args.preset)
+    try:
+        lo, hi, n = tempo.parse_ratio_range(args.ratios)
+        blo, bhi, bstep = tempo.parse_bpm_range(args.bpm)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    mode = {"preset": "preset", "off": None, "on": p.adaptive or AdaptiveTimeScale()}[args.adaptive]
+    tempos = tempo.ratio_tempos(p.t0_s, lo, hi, n) + tempo.bpm_tempos(blo, bhi, bstep)
+    tm = tempo.preset_tempo_map(p, tempos=tempos, seed=args.seed, repeats=args.repeats, adaptive=mode)
+    if args.plot:
+        tempo.plot_tempo_map(tm, args.plot)
+    if args.json:
+        print(json.dumps(tm.as_dict()))
+        return 0
+    how = "filter alone" if tm.adaptive is None else "filter and adaptive time scale"
+    print(f"{p.name} ({p.body}, T0 {tm.t0_s:.3f} s), {how}; median of {tm.repeats} runs per tempo, seed {tm.seed}")
+    print(f"  {'tempo':>11} {'period s':>8} {'locked':>6} {'n:m':>5} {'Q':>6} {'swing':>6} {'H':>5} {'beats to lock':>13}")
+    for pt in tm.points:
+        lab = f"{pt.value:6.3f} x T0" if pt.range == "ratio" else f"{pt.value:7.1f} BPM"
+        lb = "-" if pt.lock_beats is None else f"{pt.lock_beats:.1f}"
+        print(f"  {lab:>11} {pt.period_s:8.3f} {'yes' if pt.locked else 'no':>6} {pt.nm:>5} {pt.q:6.3f} "
+              f"{pt.swing_ratio:6.2f} {pt.height:5.2f} {lb:>13}")
+    for rng, what in (("ratio", f"{n} ratios {lo:g}-{hi:g} x T0"), ("bpm", f"{blo:g}-{bhi:g} BPM")):
+        cov, mlb = tm.coverage(rng), tm.median_lock_beats(rng)
+        if cov is not None:
+            print(f"coverage {what}: {cov:.0%} locked, median lock "
+                  f"{'-' if mlb is None else f'{mlb:.1f}'} beats")
+    if args.plot:
+        print(f"wrote {args.plot}")
     return 0
 
 
@@ -427,8 +467,12 @@ def _workers_args(p) -> None:
     p.add_argument("--oversubscribe", action="store_true", help="allow --workers above the cores available")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(extra_commands=()) -> argparse.ArgumentParser:
+    """The ``corob`` parser; each of ``extra_commands`` is called with the subcommands' action to add its own
+    (the app adds ``play`` this way)."""
     p = Parser(prog="corob", description="A quadruped robot that falls into step with a rhythm.")
+    p.add_argument("--debug", action="store_true",
+                   help="show the traceback of an internal error (a bug) instead of writing it to a log file")
     sub = p.add_subparsers(dest="command", required=True)
 
     q = sub.add_parser("cpg-props", help="disembodied period, correlation and gait of every CPG genome in a file")
@@ -472,6 +516,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--jitter", type=checks.JITTER, default=0.0, help="stimulus jitter, fraction of the period")
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=_cmd_evaluate)
+
+    tm = sub.add_parser("tempo-map", help="at which tempos a preset falls into step: locked, n:m, Q, beats to lock")
+    tm.add_argument("--preset", required=True, help="the preset (played as it records: filter, adaptive mode)")
+    tm.add_argument("--ratios", default="0.5:2.0:19", metavar="LOW:HIGH:COUNT",
+                    help="log-spaced stimulus / natural period ratios (default 0.5:2.0:19)")
+    tm.add_argument("--bpm", default="60:200:10", metavar="LOW:HIGH:STEP",
+                    help="beats per minute, LOW to HIGH in STEPs (default 60:200:10, 15 tempos)")
+    tm.add_argument("--repeats", type=int, default=3, help="runs per tempo (seeds seed + 3i; median)")
+    tm.add_argument("--seed", type=int, default=111)
+    tm.add_argument("--adaptive", choices=("preset", "off", "on"), default="preset",
+                    help="the adaptive time scale: as the preset plays (default), off (filter alone), on")
+    tm.add_argument("--plot", default=None, metavar="FILE.png", help="draw the map to a PNG")
+    tm.add_argument("--json", action="store_true")
+    tm.set_defaults(func=_cmd_tempo_map)
 
     r = sub.add_parser("render", help="a headless video (MP4/GIF) or PNG strip of the robot")
     genome_args(r)
@@ -556,6 +614,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="the embedded default job: the paper's champions, analysed")
     d.set_defaults(func=_cmd_champions, body=None, i_dc=0.5, seed=111, json=False)
+    for add in extra_commands:
+        add(sub)
     return p
 
 
@@ -579,8 +639,40 @@ def _quiet_stdout() -> None:
         pass
 
 
+#: Where a user reports a bug (the message of an internal error names it).
+BUG_REPORT = "the corob maintainers (the repository's issue tracker), with the command line and the log file"
+
+
+def _report_bug(args, e: BaseException) -> int:
+    """An exception that is not a user error: say it is a bug, keep the traceback, exit 1."""
+    import os
+    import tempfile
+    import time
+    import traceback
+
+    import corob
+
+    tb = "".join(traceback.format_exception(type(e), e, e.__traceback__))
+    if getattr(args, "debug", False) or os.environ.get("COROB_DEBUG"):
+        sys.stderr.write(tb)
+        where = "the traceback is above"
+    else:
+        fd, log = tempfile.mkstemp(prefix=f"corob-{time.strftime('%Y%m%d-%H%M%S')}-", suffix=".log")
+        with os.fdopen(fd, "w") as f:
+            f.write(f"corob {corob.__version__}, Python {sys.version.split()[0]}\ncommand: {' '.join(sys.argv)}\n\n{tb}")
+        where = f"the traceback is in {log} (corob --debug {args.command} ... shows it)"
+    print(f"corob {args.command}: internal error, a bug in corob (not in your input): {type(e).__name__}: {e}\n"
+          f"  {where}; please report it to {BUG_REPORT}", file=sys.stderr)
+    return EXIT_BUG
+
+
 def dispatch(args, extra_errors=()) -> int:
-    """Run a parsed command; user errors become one line on stderr and exit status 2.
+    """Run a parsed command; user errors become one line on stderr and exit status 2, bugs exit 1.
+
+    A user error is a :class:`corob.errors.UserError` (``GenomeError``, ``PresetError``,
+    ``EvolutionError``, :class:`UsageError`, the app's input errors), an ``OSError`` (a file or
+    device the user named) or one of ``extra_errors``; any other exception is reported as a bug
+    (:func:`_report_bug`).
 
     SIGTERM is turned into KeyboardInterrupt while the command runs, so ``kill`` (a batch
     system, a closed terminal's job control) unwinds as Ctrl-C does: checkpoints and
@@ -610,13 +702,14 @@ def dispatch(args, extra_errors=()) -> int:
     except BrokenPipeError:  # output piped into head and the like; before OSError, which it is
         _quiet_stdout()
         return 0
-    except (GenomeError, UsageError, ValueError, OSError, RuntimeError, *extra_errors) as e:
-        # EvolutionError, GenomeError and PresetError are ValueErrors too.
+    except (UserError, OSError, *extra_errors) as e:
         print(f"corob {args.command}: error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_USER_ERROR
     except KeyboardInterrupt:
         print(f"corob {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:  # noqa: BLE001 (everything else is a bug, and says so)
+        return _report_bug(args, e)
     finally:
         warnings.showwarning = shown
         if old is not None:

@@ -143,12 +143,15 @@ def _dot4(m0, m1, m2, m3, x0, x1, x2, x3):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
-def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, use_fb, tr_u, tr_out, record):
+def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, use_fb, tr_u, tr_out, record,
+         cpg_dt=_DT):
     """``steps`` Euler steps of B networks in place (MODEL 1.2, and 3.2 with ``has_filter``).
 
     One network runs network-major (a tight scalar loop, the body loop's case); several run
     neuron-major with the network index innermost, which LLVM vectorises across networks.  ``coupled=False``
     steps the filter without feeding the CPG (the reference's embodied burn-in, MODEL 11.5).
+    ``cpg_dt``: the CPG's Euler step in CPG units, dt / c for a time scale c on all of its tau and T
+    (corob's adaptive mode, :mod:`corob.adaptive`); the filter always steps by dt.
     """
     nb = u.shape[1]
     dt = _DT
@@ -217,7 +220,7 @@ def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, u
                                                hu[3 * i + 2, b], cp[_A, b], cp[_KAP, b], cp[_U0, b],
                                                cp[_BIAS + k, b], cp[w, b], cp[w + 1, b], cp[w + 2, b],
                                                cp[_B, b], cp[_GAM, b], cp[_DRIVE + k, b], coup, z,
-                                               drive[b], dt)
+                                               drive[b], cpg_dt)
         else:
             for r in range(12):
                 for b in range(nb):
@@ -235,7 +238,7 @@ def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, u
                             un, vn = _update(u[r, b], v[r, b], hu[3 * i, b], hu[3 * i + 1, b], hu[3 * i + 2, b],
                                              cp[_A, b], cp[_KAP, b], cp[_U0, b], cp[_BIAS + k, b], cp[w, b],
                                              cp[w + 1, b], cp[w + 2, b], cp[_B, b], cp[_GAM, b],
-                                             cp[_DRIVE + k, b], coup, z_in[i, b], drive[b], dt)
+                                             cp[_DRIVE + k, b], coup, z_in[i, b], drive[b], cpg_dt)
                             u[r, b] = un
                             v[r, b] = vn
                     elif use_fb:
@@ -244,7 +247,7 @@ def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, u
                             un, vn = _update(u[r, b], v[r, b], hu[3 * i, b], hu[3 * i + 1, b], hu[3 * i + 2, b],
                                              cp[_A, b], cp[_KAP, b], cp[_U0, b], cp[_BIAS + k, b], cp[w, b],
                                              cp[w + 1, b], cp[w + 2, b], cp[_B, b], cp[_GAM, b],
-                                             cp[_DRIVE + k, b], 0.0, fb[n, fr, b], drive[b], dt)
+                                             cp[_DRIVE + k, b], 0.0, fb[n, fr, b], drive[b], cpg_dt)
                             u[r, b] = un
                             v[r, b] = vn
                     else:
@@ -252,7 +255,7 @@ def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, u
                             un, vn = _update(u[r, b], v[r, b], hu[3 * i, b], hu[3 * i + 1, b], hu[3 * i + 2, b],
                                              cp[_A, b], cp[_KAP, b], cp[_U0, b], cp[_BIAS + k, b], cp[w, b],
                                              cp[w + 1, b], cp[w + 2, b], cp[_B, b], cp[_GAM, b],
-                                             cp[_DRIVE + k, b], 0.0, 0.0, drive[b], dt)
+                                             cp[_DRIVE + k, b], 0.0, 0.0, drive[b], cpg_dt)
                             u[r, b] = un
                             v[r, b] = vn
         if (n & 1023) == 1023:

@@ -35,6 +35,7 @@ __all__ = ["Robot", "RAMP_FRAMES", "BURN_IN_STEPS"]
 #: Frames of the amplitude ramp at the start of a run (MODEL 2.2: ramp = j / 20).
 RAMP_FRAMES = 20
 _RAD_PER_UNIT = units.RAD_PER_ACTION_UNIT  # frozen into the kernel like cpg._DT
+_DT_CU = units.DT_CU
 #: Signs of the tilt feedback per limb, CPG order (MODEL 2.4): R +1 on the left, F +1 on the hind limbs.
 _R = np.array([1.0, -1.0, 1.0, -1.0])
 _F = np.array([1.0, 1.0, -1.0, -1.0])
@@ -42,13 +43,14 @@ _F = np.array([1.0, 1.0, -1.0, -1.0])
 
 @njit(cache=True, error_model="numpy")
 def _decide(xmat, gains, u, v, cp, fu, fv, lp, fp, has_filter, idc, stim, fb, tr_u, tr_out, old_h, amp, zero,
-            ramp, theta_c, out_rad):
+            ramp, theta_c, out_rad, cpg_dt):
     """One decision's controller work: tilt feedback, 12 CPG steps, leg and knee targets.
 
     ``xmat`` (9,) the base's rotation; ``gains`` (2, 8) side- and front-tilt gains per
     feedback row (4 * neuron + limb); ``old_h`` (8,) h(u_A), h(u_B) at the previous decision's
     end, updated in place; ``amp``/``zero`` (2,) leg and knee amplitude and zero angle;
-    ``out_rad`` (8,) receives leg targets then knee targets, rad.  Returns (side, front tilt).
+    ``out_rad`` (8,) receives leg targets then knee targets, rad; ``cpg_dt`` the CPG's Euler step
+    (dt / c, :mod:`corob.adaptive`).  Returns (side, front tilt).
     """
     # Body z axis = column 2, x axis = column 0 of the row-major rotation (MODEL 2.4 in MuJoCo's frame).
     top_x, top_y = xmat[2], xmat[5]
@@ -59,7 +61,7 @@ def _decide(xmat, gains, u, v, cp, fu, fv, lp, fp, has_filter, idc, stim, fb, tr
     for n in range(steps):
         for r in range(8):
             fb[n, r, 0] = gains[0, r] * side + gains[1, r] * front
-    _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, True, idc, stim, fb, True, tr_u, tr_out, True)
+    _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, True, idc, stim, fb, True, tr_u, tr_out, True, cpg_dt)
     for i in range(4):
         for k in range(2):
             h = u[3 * i + k, 0]
@@ -82,7 +84,7 @@ class Robot:
     targets just sent (rows hip, leg, knee), ``lowpass`` the filtered stimulus I_f.
     """
 
-    def __init__(self, genome, body: Body, filter=None, interp_chunks: int = 4):
+    def __init__(self, genome, body: Body, filter=None, interp_chunks: int = 4, adaptive=None):
         if interp_chunks < 1 or body.substeps % interp_chunks:
             raise ValueError(f"interp_chunks must divide the {body.substeps} physics steps of a decision, "
                              f"got {interp_chunks}")
@@ -108,6 +110,11 @@ class Robot:
         self._frac = np.arange(1, interp_chunks + 1) / interp_chunks
         self.stepper = None
         self.frame_index = 0
+        # corob's adaptive time scale (corob.adaptive), None for the paper's fixed CPG: c on the
+        # CPG's time constants, retuned from the beats each decision.
+        self.adaptive = adaptive
+        self._adapter = None
+        self.time_scale = 1.0
 
     @property
     def has_filter(self) -> bool:
@@ -125,6 +132,8 @@ class Robot:
         self._prev = self.body.data.ctrl[self._lk_ids].copy()
         self.targets_rad = np.stack([self.hip_rad, leg, knee])
         self.frame_index = 0
+        self._adapter = None if self.adaptive is None else self.adaptive.adapter()
+        self.time_scale = 1.0
 
     @property
     def u(self) -> np.ndarray:
@@ -160,10 +169,13 @@ class Robot:
         else:
             s = self._stim
             s[:, 0] = np.ravel(stimulus)
+        trace = self._tr_u if tr_u is None else tr_u
         side, front = _decide(d.xmat[body.base_body_id], self._gains, st.u, st.v, st.cp, st.fu, st.fv, st.lp, st.fp,
-                              st.has_filter, self._idc, s, self._fb, self._tr_u if tr_u is None else tr_u,
+                              st.has_filter, self._idc, s, self._fb, trace,
                               self._tr_out if tr_out is None else tr_out, self._old_h, self._amp, self._zero, ramp,
-                              float(theta_c), self._new)
+                              float(theta_c), self._new, _DT_CU / self.time_scale)
+        if self._adapter is not None:
+            self.time_scale = self._adapter.update(trace, None if stimulus is None else s)
         new = self._new
         prev = self._prev
         delta = new - prev

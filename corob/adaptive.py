@@ -1,0 +1,196 @@
+"""corob's adaptive time scale: the CPG slowly retunes its own tempo to the beat (not in the paper).
+
+A filter can only pull the CPG's rhythm so far: a Matsuoka oscillator's period is set by its
+time constants, and the paper's filters fail at beats a little faster than the robot's own
+rhythm (0.63-0.93 x T0 on every preset).  Adaptive-frequency oscillators (Righetti, Buchli and
+Ijspeert 2006) learn an input's frequency by letting the phase error drive the oscillator's
+own frequency, and keep it after the input stops.  corob does the same with one factor c on
+all of the CPG's time constants tau and T (MODEL 1.1): the CPG's Euler step becomes dt / c
+(:func:`corob.cpg._run`'s ``cpg_dt``), so its period scales by about c; the filter keeps its
+own time scale.
+
+Each gait event (the leg neuron h(u_A) of one limb crossing its mid level upwards, timed
+between CPG steps) is compared with where a gait locked to the beats would have put it: one
+lock period P after the previous event, P the multiple of half the beat period (k T_b / 2,
+k = 1..``max_multiple``, the periods the Q score counts as locked) nearest the CPG's own
+period at c = 1 that the body can walk (c within ``min_scale``..``max_scale``).  The phase
+error e = log(t_event - t_previous) - log(P) moves c by exp(-gain e).  The beat period comes
+from the onsets, with skipped beats filled in; when no onset has come for ``hold_beats`` beat
+periods the beat is gone and c is kept (the robot walks on at the adapted tempo).
+
+Everything is causal and per decision (:meth:`TimeScaleAdapter.update`), so the real-time app
+and the evaluation run the same code through :class:`corob.robot.Robot`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from corob import units
+
+__all__ = ["AdaptiveTimeScale", "TimeScaleAdapter", "lock_period_s"]
+
+
+@dataclass(frozen=True)
+class AdaptiveTimeScale:
+    """Settings of the adaptive time scale (a preset records them under ``"play": {"adaptive": {...}}``).
+
+    ``gain``: the share of a step's log phase error corrected at that step (0..1);
+    ``min_scale``, ``max_scale``: the bounds of c (the CPG's period is about c x T0), what the
+    body walks upright at; ``max_multiple``: the largest k of a lock period k T_b / 2;
+    ``hold_beats``: beat periods without an onset after which the beat counts as stopped;
+    ``limb``: the limb whose leg neuron marks the gait events (0 = LH).
+    """
+
+    gain: float = 0.5
+    min_scale: float = 0.75
+    max_scale: float = 2.5
+    max_multiple: int = 4
+    hold_beats: float = 2.5
+    limb: int = 0
+
+    def __post_init__(self):
+        if not 0.0 < self.gain <= 1.0:
+            raise ValueError(f"adaptive gain must be in (0, 1], got {self.gain!r}")
+        if not 0.0 < self.min_scale <= 1.0 <= self.max_scale:
+            raise ValueError(f"adaptive scale bounds must satisfy 0 < min_scale <= 1 <= max_scale, "
+                             f"got {self.min_scale!r}, {self.max_scale!r}")
+        if int(self.max_multiple) != self.max_multiple or not 1 <= self.max_multiple <= 8:
+            raise ValueError(f"adaptive max_multiple must be an integer in 1..8, got {self.max_multiple!r}")
+        if not self.hold_beats >= 1.0:
+            raise ValueError(f"adaptive hold_beats must be >= 1, got {self.hold_beats!r}")
+        if self.limb not in (0, 1, 2, 3):
+            raise ValueError(f"adaptive limb must be 0..3, got {self.limb!r}")
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, d) -> "AdaptiveTimeScale":
+        """From a preset's ``play.adaptive`` object; unknown keys are an error naming the valid ones."""
+        if not isinstance(d, dict):
+            raise ValueError(f"play.adaptive must be an object of settings, got {d!r}")
+        names = {f.name for f in fields(cls)}
+        bad = sorted(set(d) - names)
+        if bad:
+            raise ValueError(f"unknown adaptive setting {bad[0]!r}; valid: {', '.join(sorted(names))}")
+        return cls(**d)
+
+    def adapter(self) -> "TimeScaleAdapter":
+        return TimeScaleAdapter(self)
+
+
+def lock_period_s(beat_period_s: float, base_period_s: float, settings: AdaptiveTimeScale) -> float:
+    """The lock period the adapter steers to: k T_b / 2 nearest (in log) the CPG's own period at c = 1.
+
+    Only multiples the body can walk (``min_scale`` .. ``max_scale`` x ``base_period_s``) are
+    candidates; when none is, the bound nearest to one (the best the body can do).
+    """
+    if not (beat_period_s > 0 and base_period_s > 0):
+        raise ValueError(f"periods must be positive, got beat {beat_period_s!r}, base {base_period_s!r}")
+    lo, hi = settings.min_scale * base_period_s, settings.max_scale * base_period_s
+    half = beat_period_s / 2
+    mult = [k * half for k in range(1, settings.max_multiple + 1)]
+    exact = [p for p in mult if lo <= p <= hi]
+    if exact:
+        return min(exact, key=lambda p: abs(math.log(p / base_period_s)))
+    return min((min(max(p, lo), hi) for p in mult), key=lambda c: min(abs(math.log(c / p)) for p in mult))
+
+
+class TimeScaleAdapter:
+    """The causal state of the adaptive time scale: call :meth:`update` once per decision."""
+
+    #: Samples of the leg neuron kept to find its mid level (1.5 s: a slow gait's whole cycle).
+    _WINDOW = int(round(1.5 / units.STEP_S))
+
+    def __init__(self, settings: AdaptiveTimeScale):
+        self.settings = settings
+        self.scale = 1.0
+        self._n = 0  # CPG steps seen
+        self._x = np.zeros(self._WINDOW)  # ring buffer of h(u_A)
+        self._filled = 0
+        self._armed = False
+        self._last_event = None  # time of the last gait event, s
+        self._last_scale = 1.0  # c over the last gait cycle (its period is about c x base)
+        self._onsets: list[float] = []
+        self._bases: list[float] = []
+        self.beat_period_s: float | None = None
+        self.gait_period_s: float | None = None
+        self.lock_s: float | None = None
+
+    @property
+    def beats_active(self) -> bool:
+        """Whether an onset came within ``hold_beats`` beat periods of the latest step."""
+        if self.beat_period_s is None or not self._onsets:
+            return False
+        return self._n * units.STEP_S - self._onsets[-1] <= self.settings.hold_beats * self.beat_period_s
+
+    def _onset(self, t: float) -> None:
+        on = self._onsets
+        if on and self.beat_period_s is not None and t - on[-1] > 2 * self.settings.hold_beats * self.beat_period_s:
+            on.clear()  # the beats stopped and started again: a new tempo
+            self.beat_period_s = None
+        on.append(t)
+        del on[:-8]
+        if len(on) < 2:
+            return
+        d = np.diff(on)
+        unit = d.min()
+        # A skipped beat leaves a gap of a whole number of beat periods: divide it out.
+        k = np.maximum(np.round(d / unit), 1.0)
+        self.beat_period_s = float(np.median(d / k))
+
+    def _event(self, t: float) -> None:
+        if self._last_event is not None:
+            tg = t - self._last_event
+            self.gait_period_s = tg
+            # The CPG's own period at c = 1, from the recent cycles (a median: one cycle the
+            # filter pulls hard must not flip the lock the adapter steers to).
+            self._bases.append(tg / self._last_scale)
+            del self._bases[:-8]
+            if self.beats_active and tg > 0:
+                self.lock_s = lock_period_s(self.beat_period_s, float(np.median(self._bases)), self.settings)
+                # The step came tg after the previous one; locked, it would have come lock_s after.
+                err = math.log(tg / self.lock_s)
+                s = self.settings
+                self.scale = min(max(self.scale * math.exp(-s.gain * err), s.min_scale), s.max_scale)
+        self._last_event = t
+        self._last_scale = self.scale
+
+    def update(self, u_trace, stimulus=None) -> float:
+        """Take one decision's CPG trace and impulses; returns c for the next decision.
+
+        ``u_trace``: (steps, 12, 1) or (steps, 12), u after each CPG step (kernel rows
+        3 * limb + neuron); ``stimulus``: None or the (steps,) / (steps, 1) impulses it heard.
+        """
+        u = np.asarray(u_trace)
+        steps = u.shape[0]
+        x_new = np.maximum(u[:, 3 * self.settings.limb, ...].reshape(steps), 0.0)
+        stim = None if stimulus is None else np.asarray(stimulus).reshape(-1)
+        dt = units.STEP_S
+        for j in range(steps):
+            g = self._n + j  # global sample index: sample g sits at g * dt (corob.analysis's clock)
+            if stim is not None and stim[j] > 0:
+                self._onset(g * dt)
+            x = x_new[j]
+            prev = self._x[(g - 1) % self._WINDOW] if self._filled else x
+            self._x[g % self._WINDOW] = x
+            self._filled = min(self._filled + 1, self._WINDOW)
+            if self._filled < 24:
+                continue
+            w = self._x[:self._filled]
+            hi, lo = w.max(), w.min()
+            span = hi - lo
+            if span <= 1e-9:
+                continue
+            mid = lo + 0.5 * span
+            if x < lo + 0.25 * span:
+                self._armed = True
+            elif self._armed and prev < mid <= x:
+                self._armed = False
+                self._event((g - 1 + (mid - prev) / (x - prev)) * dt)
+        self._n += steps
+        return self.scale

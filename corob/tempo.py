@@ -1,0 +1,413 @@
+"""The tempo map: at which tempos does the robot fall into step, at what n:m, and how fast.
+
+A person tapping or playing music picks the tempo, not the robot, so a preset is only as good
+as the share of tempos it locks to.  :func:`tempo_map` sweeps stimulus periods embodied, each
+run exactly as the filter evaluation runs one (:func:`corob.evaluate.stimulated_run`: 40 s at
+I_DC 0.5, every 4th beat skipped, run i of a tempo seeded seed + 3i, + 1, + 2), so a tempo at
+ratio r gives the numbers ``evaluate_filter(..., ratios=(r,), repeats=R)`` gives, and the same
+seeds give the same map.
+
+Per tempo, over the repeats (medians):
+
+* **locked**: upright (H > 0.75), keeping at least half its free swing (swing ratio >= 0.5)
+  and Q >= 0.9 (the gait's period a multiple of half the beat period to within about 1 %);
+* **n:m**: n gait cycles per m beats, read from the steps themselves: with every 4th beat
+  skipped the forcing repeats every 4 beats, and a locked gait's steps repeat with it
+  (:func:`gait_lock`);
+* **beats to lock**: from the first impulse until the gait period, averaged over that
+  pattern, stays within one CPG step of the lock period for the rest of the run (the median
+  over the four limbs), in beats.
+
+Two ranges: ratios of the natural period T0 (0.5-2.0, 19 log-spaced) and beats per minute
+(60-200 in steps of 10, 15 tempos: what people play).  Coverage is the share locked.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from fractions import Fraction
+
+import numpy as np
+
+from corob import analysis, units
+from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
+
+__all__ = ["Tempo", "TempoPoint", "TempoMap", "ratio_tempos", "bpm_tempos", "parse_ratio_range",
+           "parse_bpm_range", "GaitLock", "gait_lock", "tempo_map", "preset_tempo_map", "plot_tempo_map", "MIN_Q",
+           "RATIO_RANGE", "BPM_RANGE", "coverage_record"]
+
+#: "Locked": Q at least this (the gait's period within ~1 % of a multiple of half the beat period).
+MIN_Q = 0.9
+#: The default ranges: (lowest, highest, number) log-spaced ratios of T0; (lowest, highest, step) BPM.
+RATIO_RANGE = (0.5, 2.0, 19)
+BPM_RANGE = (60.0, 200.0, 10.0)
+
+
+@dataclass(frozen=True)
+class Tempo:
+    """One stimulus tempo: its range (``"ratio"`` or ``"bpm"``), the value asked, the delivered period."""
+
+    range: str
+    value: float
+    period_steps: int
+
+    @property
+    def period_s(self) -> float:
+        return units.steps_to_s(self.period_steps)
+
+
+def ratio_tempos(t0_s: float, lo: float = RATIO_RANGE[0], hi: float = RATIO_RANGE[1],
+                 n: int = RATIO_RANGE[2]) -> tuple[Tempo, ...]:
+    """``n`` log-spaced ratios lo..hi of the natural period ``t0_s``, delivered in whole CPG steps."""
+    if not t0_s > 0:
+        raise ValueError(f"t0_s (the natural period in s) must be positive, got {t0_s!r}")
+    vals = np.geomspace(lo, hi, n) if n > 1 else np.array([lo])
+    return tuple(Tempo("ratio", float(r), units.period_steps(float(r) * t0_s)) for r in vals)
+
+
+def bpm_tempos(lo: float = BPM_RANGE[0], hi: float = BPM_RANGE[1], step: float = BPM_RANGE[2]) -> tuple[Tempo, ...]:
+    """Beats per minute lo, lo + step, .. <= hi, delivered in whole CPG steps."""
+    vals = np.arange(lo, hi + 1e-9 * max(1.0, hi), step)
+    return tuple(Tempo("bpm", float(b), units.period_steps(60.0 / float(b))) for b in vals)
+
+
+def _triple(text: str, option: str, what: str) -> tuple[float, float, float]:
+    try:
+        a, b, c = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise ValueError(f"{option} must be LOW:HIGH:{what}, e.g. {option} "
+                         f"{'0.5:2.0:19' if what == 'COUNT' else '60:200:10'}, got {text!r}") from None
+    return a, b, c
+
+
+def parse_ratio_range(text: str) -> tuple[float, float, int]:
+    """``"0.5:2.0:19"`` -> (0.5, 2.0, 19): 19 log-spaced ratios from 0.5 to 2.0 x T0."""
+    lo, hi, n = _triple(text, "--ratios", "COUNT")
+    if not (0 < lo <= hi) or n != int(n) or n < 1:
+        raise ValueError(f"--ratios needs 0 < LOW <= HIGH and a whole COUNT >= 1, got {text!r}")
+    return lo, hi, int(n)
+
+
+def parse_bpm_range(text: str) -> tuple[float, float, float]:
+    """``"60:200:10"`` -> (60, 200, 10): 60, 70, .., 200 beats per minute."""
+    lo, hi, step = _triple(text, "--bpm", "STEP")
+    if not (0 < lo <= hi) or not step > 0 or 60.0 / lo > 30 or 60.0 / hi < 2 * units.STEP_S:
+        raise ValueError(f"--bpm needs 2 <= LOW <= HIGH <= 3600 and STEP > 0, got {text!r}")
+    return lo, hi, step
+
+
+def _pattern_steps(onsets: np.ndarray) -> tuple[int, int]:
+    """(beat period, period of the whole pattern) in steps: the smallest shift mapping the onsets onto themselves.
+
+    Every 4th beat skipped makes the forcing repeat every 4 beats, not every beat; a gait
+    locked to it repeats with that pattern.
+    """
+    d = np.diff(onsets)
+    beat = int(np.median(d / np.maximum(np.round(d / d.min()), 1)))
+    have = set(onsets.tolist())
+    half = onsets[onsets.size // 2:]
+    for j in range(1, 9):
+        shifted = half + j * beat
+        shifted = shifted[shifted <= onsets[-1]]
+        if shifted.size and all(int(x) in have for x in shifted):
+            return beat, j * beat
+    return beat, beat
+
+
+@dataclass(frozen=True)
+class GaitLock:
+    """How a stimulated gait locks to the beats (see :func:`gait_lock`)."""
+
+    n: int  #: gait cycles ...
+    m: int  #: ... per m beats (0:0: the steps do not repeat with the beats)
+    lock_s: float  #: the locked gait period (mean over the pattern), s; 0 when not locked
+    beats: float  #: beats from the first impulse until it settled; nan when never
+
+
+def _limb_lock(ev: np.ndarray, pattern_s: float, t_end: float):
+    """(events per pattern q, pattern multiple j, settle time) of one limb's events; q = 0 when they do not repeat."""
+    tail = ev[ev >= ev[0] + 0.6 * (t_end - ev[0])] if ev.size else ev
+    for j in (1, 2, 3, 4):
+        span = j * pattern_s
+        best = None
+        for q in range(1, 65):
+            if tail.size <= q:
+                break
+            dev = np.abs(ev[q:] - ev[:-q] - span)
+            tail_dev = dev[ev[:-q] >= tail[0]]
+            if tail_dev.size and np.median(tail_dev) <= 2 * units.STEP_S + 1e-9:
+                best = (q, dev)
+                break
+        if best is None:
+            continue
+        q, dev = best
+        # Settled: from the first event after which the gait's period, averaged over the pattern,
+        # stays within one CPG step of the lock (|(e_k+q - e_k) - span| / q <= one step).
+        bad = np.flatnonzero(dev / q > units.STEP_S + 1e-9)
+        if bad.size == 0:
+            return q, j, float(ev[0])
+        last = int(bad[-1])
+        return q, j, (math.nan if last + 1 >= dev.size else float(ev[last + 1]))
+    return 0, 0, math.nan
+
+
+def gait_lock(u, train) -> GaitLock:
+    """n:m, lock period and beats to lock of a stimulated run: ``u`` (steps, 4, 3), ``train`` (steps,).
+
+    The beats' pattern (every 4th skipped: it repeats every 4 beats) sets the forcing period
+    L.  Per limb, the gait events (:func:`corob.analysis.event_times` of Re z_i from the first
+    impulse on) are locked when, over the last 40 % of the run, q events span j L (j = 1..4) to
+    within two CPG steps; then q : beats per L, reduced, is its n:m, and it settled at the
+    first event after which the gait period averaged over the pattern stays within one CPG
+    step of the lock j L / q.  The map takes the n:m most limbs show and the median settle time
+    over the four limbs (a limb not locked counts as never), in beats from the first impulse.
+    """
+    x = np.asarray(train)
+    on = np.flatnonzero(x > 0)
+    if on.size < 3:
+        return GaitLock(0, 0, 0.0, math.nan)
+    beat, pattern = _pattern_steps(on)
+    first = int(on[0])
+    t_first = first * units.STEP_S
+    u = np.asarray(u)
+    t_end = (u.shape[0] - 1) * units.STEP_S
+    re = analysis.limb_signal(u[first:]).real
+    locks = []
+    for i in range(4):
+        ev = analysis.event_times(re[:, i], t0_s=t_first)
+        locks.append(_limb_lock(ev, units.steps_to_s(pattern), t_end))
+    qs = [(q, j) for q, j, _ in locks if q]
+    if not qs:
+        return GaitLock(0, 0, 0.0, math.nan)
+    q, j = max(set(qs), key=qs.count)
+    f = Fraction(q, j * pattern // beat)
+    lock_s = units.steps_to_s(j * pattern) / q
+    t = np.sort([t if (qq, jj) == (q, j) and math.isfinite(t) else np.inf for qq, jj, t in locks])
+    med = 0.5 * (t[1] + t[2])
+    beats = float((med - t_first) / units.steps_to_s(beat)) if math.isfinite(med) else math.nan
+    return GaitLock(f.numerator, f.denominator, lock_s, max(beats, 0.0) if math.isfinite(beats) else beats)
+
+
+@dataclass(frozen=True)
+class TempoPoint:
+    """The map at one tempo: medians over the repeats, and each run's Q, H and beats to lock."""
+
+    range: str
+    value: float
+    period_s: float
+    ratio: float  #: delivered period / T0
+    locked: bool
+    n: int
+    m: int
+    q: float
+    swing_ratio: float
+    height: float
+    t_out_s: float
+    lock_beats: float | None  #: median over the locked runs; None when not locked or never settled
+    q_runs: tuple = ()
+    height_runs: tuple = ()
+    lock_beats_runs: tuple = ()
+    time_scale: float | None = None  #: the adaptive mode's c at the end (median), None without it
+
+    @property
+    def nm(self) -> str:
+        return f"{self.n}:{self.m}" if self.n else "-"
+
+
+@dataclass(frozen=True)
+class TempoMap:
+    """A preset's (or genome pair's) tempo map: every :class:`TempoPoint`, and how it was run."""
+
+    name: str
+    body: str
+    t0_s: float
+    free_swing: float
+    seed: int
+    repeats: int
+    adaptive: dict | None
+    points: tuple = field(repr=False)
+
+    def range_points(self, rng: str) -> tuple:
+        return tuple(p for p in self.points if p.range == rng)
+
+    def coverage(self, rng: str) -> float | None:
+        """Share of the range's tempos locked (None when the map has none of that range)."""
+        pts = self.range_points(rng)
+        return float(np.mean([p.locked for p in pts])) if pts else None
+
+    def median_lock_beats(self, rng: str | None = None) -> float | None:
+        """Median beats to lock over the locked tempos (of one range, or all); None when none settled."""
+        pts = self.points if rng is None else self.range_points(rng)
+        v = [p.lock_beats for p in pts if p.locked and p.lock_beats is not None]
+        return float(np.median(v)) if v else None
+
+    def mean_q(self) -> float:
+        return float(np.mean([p.q for p in self.points])) if self.points else 0.0
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["coverage"] = {r: self.coverage(r) for r in ("ratio", "bpm")}
+        d["median_lock_beats"] = {r: self.median_lock_beats(r) for r in ("ratio", "bpm")}
+        return d
+
+
+def _nan_none(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def tempo_map(cpg, filter, body="normal", *, tempos=None, t0_s: float | None = None, seed: int = 111,
+              repeats: int = 3, adaptive=None, name: str = "", frames: int = 400) -> TempoMap:
+    """Sweep ``tempos`` (default: both ranges) embodied and score each as the filter evaluation does.
+
+    ``t0_s``: the natural period (default: measured, :func:`corob.evaluate.natural_gait`);
+    ``adaptive``: the play mode's :class:`corob.adaptive.AdaptiveTimeScale`, or None.  Run i
+    of every tempo is seeded seed + 3i (CPG), + 1 (filter), + 2 (jitter, none here).
+    """
+    from corob.body import Body
+    from corob.evaluate import natural_gait, sigma0, stimulated_run
+
+    if filter is None:
+        raise ValueError("a tempo map needs a filter: only a filter hears the beats")
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    b = body if isinstance(body, Body) else Body(body)
+    t0, free = natural_gait(cpg, b, seed=seed)
+    if t0_s is not None:
+        t0 = t0_s
+    if not t0 > 0:
+        raise ValueError("this CPG has no natural period on this body: no tempo to compare with")
+    tempos = (ratio_tempos(t0) + bpm_tempos()) if tempos is None else tuple(tempos)
+    s0 = sigma0(cpg, filter, seed=seed)
+    points = []
+    for tp in tempos:
+        ratio = tp.period_s / t0
+        runs = []
+        for i in range(repeats):
+            fr, r, train = stimulated_run(cpg, filter, b, tp.period_steps, ratio, t0, s0, seed=seed + 3 * i,
+                                          frames=frames, adaptive=adaptive)
+            sw = analysis.swing_ratio(fr.swing, free)
+            ok = fr.unstable is None and fr.height > UPRIGHT_H and sw >= MIN_SWING_RATIO and fr.q >= MIN_Q
+            gl = gait_lock(r.u, train[:r.u.shape[0]]) if fr.unstable is None else GaitLock(0, 0, 0.0, math.nan)
+            n, m, beats = gl.n, gl.m, (gl.beats if ok else math.nan)
+            scale = None if r.time_scale is None or not r.time_scale.size else float(r.time_scale[-1])
+            runs.append((fr, sw, ok, n, m, beats, scale))
+        med = lambda xs: float(np.median(xs))  # noqa: E731
+        q, h, sw = med([x[0].q for x in runs]), med([x[0].height for x in runs]), med([x[1] for x in runs])
+        locked = h > UPRIGHT_H and sw >= MIN_SWING_RATIO and q >= MIN_Q
+        nms = [(x[3], x[4]) for x in runs if x[3]]
+        n, m = max(set(nms), key=nms.count) if nms else (0, 0)
+        lb = [x[5] for x in runs if x[2] and math.isfinite(x[5])]
+        scales = [x[6] for x in runs if x[6] is not None]
+        points.append(TempoPoint(
+            range=tp.range, value=tp.value, period_s=tp.period_s, ratio=ratio, locked=locked, n=n, m=m, q=q,
+            swing_ratio=sw, height=h, t_out_s=med([x[0].t_out_s for x in runs]),
+            lock_beats=float(np.median(lb)) if locked and lb else None,
+            q_runs=tuple(x[0].q for x in runs), height_runs=tuple(x[0].height for x in runs),
+            lock_beats_runs=tuple(_nan_none(x[5]) for x in runs),
+            time_scale=med(scales) if scales else None))
+    return TempoMap(name=name, body=b.morphology.name, t0_s=t0, free_swing=free, seed=seed, repeats=repeats,
+                    adaptive=None if adaptive is None else adaptive.to_json(), points=tuple(points))
+
+
+def preset_tempo_map(preset, *, tempos=None, seed: int | None = None, repeats: int = 3, adaptive="preset",
+                     body=None) -> TempoMap:
+    """:func:`tempo_map` of a preset, played as the preset says (its filter and any adaptive mode).
+
+    ``adaptive="preset"`` uses the preset's play mode; None forces the fixed CPG (the filter
+    alone), an :class:`~corob.adaptive.AdaptiveTimeScale` tries another.  The preset's T0.
+    """
+    if adaptive == "preset":
+        adaptive = preset.adaptive
+    seed = preset.provenance.get("seed", 111) if seed is None else seed
+    return tempo_map(preset.cpg, preset.filter, body or preset.body, tempos=tempos, t0_s=preset.t0_s, seed=seed,
+                     repeats=repeats, adaptive=adaptive, name=preset.name)
+
+
+def coverage_record(tmap: TempoMap) -> dict:
+    """What a preset records of its tempo map: coverage, median beats to lock, and each tempo's verdict."""
+    return {
+        "coverage": {r: tmap.coverage(r) for r in ("ratio", "bpm")},
+        "median_lock_beats": {r: tmap.median_lock_beats(r) for r in ("ratio", "bpm")},
+        "mean_Q": tmap.mean_q(), "seed": tmap.seed, "repeats": tmap.repeats,
+        "ranges": {"ratio": list(RATIO_RANGE), "bpm": list(BPM_RANGE)},
+        "adaptive": tmap.adaptive,
+        "tempos": [{"range": p.range, "value": p.value, "period_steps": units.period_steps(p.period_s),
+                    "locked": p.locked, "nm": p.nm, "Q": p.q, "H": p.height, "swing_ratio": p.swing_ratio,
+                    "lock_beats": p.lock_beats, "Q_runs": list(p.q_runs)} for p in tmap.points],
+    }
+
+
+def _nm_colours(maps) -> dict:
+    """One colour per n:m locked anywhere in the maps, ordered by gait cycles per beat."""
+    import matplotlib
+
+    used = sorted({p.nm for m in maps for p in m.points if p.locked and p.n},
+                  key=lambda s: Fraction(*map(int, s.split(":"))))
+    cmap = matplotlib.colormaps["tab10" if len(used) <= 10 else "tab20"]
+    return {nm: cmap(k % cmap.N) for k, nm in enumerate(used)}
+
+
+def plot_tempo_map(maps, path, *, title: str | None = None):
+    """Draw one or more tempo maps to ``path`` (PNG): per range, Q coloured by n:m (grey: not locked)
+    and beats to lock.  ``maps``: a :class:`TempoMap` or a list (e.g. filter alone, adaptive)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    maps = [maps] if isinstance(maps, TempoMap) else list(maps)
+    ranges = [r for r in ("ratio", "bpm") if any(m.range_points(r) for m in maps)]
+    fig, axes = plt.subplots(2, len(ranges), figsize=(6.2 * len(ranges), 5.6), squeeze=False, sharex="col",
+                             gridspec_kw={"height_ratios": [3, 2]})
+    markers = ["o", "s", "^", "D"]
+    colours = _nm_colours(maps)
+    for c, rng in enumerate(ranges):
+        top, bot = axes[0, c], axes[1, c]
+        for k, tm in enumerate(maps):
+            pts = tm.range_points(rng)
+            x = np.array([p.value for p in pts])
+            lab = "filter alone" if tm.adaptive is None else "adaptive time scale"
+            cov = tm.coverage(rng)
+            mlb = tm.median_lock_beats(rng)
+            top.plot(x, [p.q for p in pts], "-", color="0.75", lw=1, zorder=1)
+            for p in pts:
+                col = colours.get(p.nm, "#333333") if p.locked else "#bbbbbb"
+                top.scatter([p.value], [p.q], s=46, marker=markers[k % 4], color=col, edgecolor="k",
+                            linewidth=0.5, zorder=3)
+                if p.locked and p.lock_beats is not None:
+                    bot.scatter([p.value], [p.lock_beats], s=34, marker=markers[k % 4], color=col,
+                                edgecolor="k", linewidth=0.5, zorder=3)
+                elif not p.locked:
+                    bot.scatter([p.value], [0], s=20, marker="x", color="#bbbbbb", zorder=2)
+            top.plot([], [], markers[k % 4], color="w", markeredgecolor="k",
+                     label=f"{lab}: {cov:.0%} locked, median lock "
+                           f"{'-' if mlb is None else f'{mlb:.1f}'} beats")
+        top.axhline(MIN_Q, color="k", lw=0.8, ls=":")
+        top.set_ylim(-0.03, 1.05)
+        top.set_ylabel("Q (median of repeats)")
+        top.set_title(("stimulus period / T0" if rng == "ratio" else "beats per minute")
+                      + f" ({len(maps[0].range_points(rng))} tempos)")
+        bot.set_ylabel("beats to lock")
+        bot.set_xlabel("stimulus period / natural period T0" if rng == "ratio" else "tempo, BPM")
+        if rng == "ratio":
+            top.set_xscale("log")
+            ticks = [0.5, 0.63, 0.8, 1.0, 1.25, 1.6, 2.0]
+            bot.set_xticks(ticks)
+            bot.set_xticklabels([str(t) for t in ticks])
+            bot.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+        top.legend(loc="lower left", fontsize=8, framealpha=0.9)
+        bot.grid(alpha=0.3)
+        top.grid(alpha=0.3)
+    handles = [plt.Line2D([], [], marker="o", ls="", color=c, markeredgecolor="k", label=nm)
+               for nm, c in colours.items()]
+    handles.append(plt.Line2D([], [], marker="o", ls="", color="#bbbbbb", markeredgecolor="k", label="not locked"))
+    m0 = maps[0]
+    fig.suptitle(title or f"{m0.name or 'tempo map'} ({m0.body}, T0 {m0.t0_s:.3f} s, {m0.repeats} run{'s' if m0.repeats > 1 else ''} per tempo)",
+                 y=0.99, fontsize=11)
+    fig.legend(handles=handles, loc="upper center", ncol=min(len(handles), 10), fontsize=8, frameon=False,
+               bbox_to_anchor=(0.5, 0.955), title="locked at n:m (n gait cycles per m beats)", title_fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 0.86))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
