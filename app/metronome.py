@@ -31,6 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from corob.errors import UserError
+
 __all__ = ["MetronomeSpec", "parse_metronome", "Metronome", "click"]
 
 BPM_RANGE = (20.0, 400.0)
@@ -64,24 +66,24 @@ class MetronomeSpec:
         for name in ("bpm",) + (("ramp_to_bpm",) if self.ramp_to_bpm is not None else ()):
             v = getattr(self, name)
             if not _is_number(v) or not BPM_RANGE[0] <= v <= BPM_RANGE[1]:
-                raise ValueError(f"{name} must be in [{BPM_RANGE[0]:g}, {BPM_RANGE[1]:g}] beats per minute, got {v!r}")
+                raise UserError(f"{name} must be in [{BPM_RANGE[0]:g}, {BPM_RANGE[1]:g}] beats per minute, got {v!r}")
         if isinstance(self.skip_every, bool) or not isinstance(self.skip_every, int) \
                 or self.skip_every < 0 or self.skip_every == 1:
-            raise ValueError(f"skip_every must be 0 (none) or an integer >= 2, got {self.skip_every!r}")
+            raise UserError(f"skip_every must be 0 (none) or an integer >= 2, got {self.skip_every!r}")
         if self.pattern is not None and (not isinstance(self.pattern, str) or not self.pattern
                                          or set(self.pattern) - {"x", "."} or "x" not in self.pattern):
-            raise ValueError(f"pattern must be x (sounding) and . (silent) with at least one x, got {self.pattern!r}")
+            raise UserError(f"pattern must be x (sounding) and . (silent) with at least one x, got {self.pattern!r}")
         if not _is_number(self.jitter_frac) or not 0 <= self.jitter_frac <= JITTER_MAX:
-            raise ValueError(f"jitter_frac must be in [0, {JITTER_MAX:g}], got {self.jitter_frac!r}")
+            raise UserError(f"jitter_frac must be in [0, {JITTER_MAX:g}], got {self.jitter_frac!r}")
         if (self.ramp_to_bpm is None) != (self.ramp_s is None):
-            raise ValueError(f"ramp_to_bpm and ramp_s go together, got {self.ramp_to_bpm!r} and {self.ramp_s!r}")
+            raise UserError(f"ramp_to_bpm and ramp_s go together, got {self.ramp_to_bpm!r} and {self.ramp_s!r}")
         if self.ramp_s is not None and (not _is_number(self.ramp_s) or self.ramp_s <= 0):
-            raise ValueError(f"ramp_s must be a positive number of seconds, got {self.ramp_s!r}")
+            raise UserError(f"ramp_s must be a positive number of seconds, got {self.ramp_s!r}")
         if self.poly is not None:
             ok = isinstance(self.poly, tuple) and len(self.poly) == 2 and all(
                 isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= POLY_MAX for v in self.poly)
             if not ok:
-                raise ValueError(f"poly must be (steps, beats), integers in [1, {POLY_MAX}], got {self.poly!r}")
+                raise UserError(f"poly must be (steps, beats), integers in [1, {POLY_MAX}], got {self.poly!r}")
 
     @property
     def beats_per_step(self) -> float:
@@ -135,7 +137,7 @@ def parse_metronome(text: str) -> MetronomeSpec:
     """``metronome:BPM[:PATTERN]`` to a :class:`MetronomeSpec`; a one-line ValueError that names
     the bad part and the valid forms otherwise."""
     if not isinstance(text, str):
-        raise ValueError(f"a metronome is given as a string {_FORM}, got {text!r}")
+        raise UserError(f"a metronome is given as a string {_FORM}, got {text!r}")
     head, _, rest = text.strip().partition(":")
     if head != "metronome":
         raise _bad(text, "must start with 'metronome:'")
@@ -258,6 +260,8 @@ class Metronome:
     """
 
     latency_s = 0.0
+    #: The metronome makes no sound of its own in a session: the session's sound clicks its beats.
+    needs_clicks = True
     #: Give up on a silent output after this long and keep time by the clock instead.
     OUTPUT_TIMEOUT_S = 5.0
     OUTPUT_BLOCK = 256
@@ -265,9 +269,9 @@ class Metronome:
     def __init__(self, spec: MetronomeSpec, seed=0, *, audible: bool = False, lead_in_s: float = 0.1,
                  device=None):
         if not isinstance(spec, MetronomeSpec):
-            raise ValueError(f"spec must be a MetronomeSpec (see parse_metronome), got {spec!r}")
+            raise UserError(f"spec must be a MetronomeSpec (see parse_metronome), got {spec!r}")
         if not _is_number(lead_in_s) or lead_in_s < 0:
-            raise ValueError(f"lead_in_s must be a number of seconds >= 0, got {lead_in_s!r}")
+            raise UserError(f"lead_in_s must be a number of seconds >= 0, got {lead_in_s!r}")
         self.spec = spec
         self.seed = seed
         self.audible = bool(audible)
@@ -293,7 +297,7 @@ class Metronome:
     def offline(self, duration_s: float) -> np.ndarray:
         """The sounding beat times in [0, duration_s), shape (n,), seconds."""
         if not _is_number(duration_s) or duration_s < 0:
-            raise ValueError(f"duration_s must be a number of seconds >= 0, got {duration_s!r}")
+            raise UserError(f"duration_s must be a number of seconds >= 0, got {duration_s!r}")
         return np.asarray(_Schedule(self.spec, self.seed).until(float(duration_s)), dtype=np.float64)
 
     def offline_stream(self):

@@ -27,9 +27,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from corob import analysis, units
+from corob.body import StepRecorder, touchdowns
 from corob.robot import Robot
+from corob.sonify import BEAT
 
-__all__ = ["Controls", "pace", "Pacing", "ImpulseQueue", "SyncTracker", "Session", "FrameRecord"]
+__all__ = ["Controls", "pace", "Pacing", "ImpulseQueue", "SyncTracker", "Session", "FrameRecord", "DISPLAY_MARGIN_S"]
+
+#: The window and the speaker trail the session clock by one decision plus the input's latency
+#: plus this: room for the decision's compute (p99 a few ms) and a late poll.
+DISPLAY_MARGIN_S = 0.03
 
 
 @dataclass
@@ -230,6 +236,11 @@ class FrameRecord:
     compute_s: float
     behind_s: float
     controls: dict = field(default_factory=dict)
+    onsets: tuple = ()  #: session times (s) of the onsets that became this decision's impulses
+    #: (substeps, nq) the body's qpos after each physics step (the window plays them back)
+    qpos_steps: np.ndarray | None = None
+    #: ``(t_s, leg)`` foot touchdowns in this decision, to the physics step (leg 0..3, CPG order)
+    touchdowns: tuple = ()
 
 
 class Session:
@@ -238,12 +249,17 @@ class Session:
     ``source``: an ``app.onsets.OnsetSource`` or None; ``sinks``: objects with
     ``frame(record, scores, body)`` and ``event(text, level)`` (the Rerun logger, the viewer);
     ``realtime``: pace to the wall clock; ``duration_s``: stop after that much session time
-    (None: until ``stop()``).
+    (None: until ``stop()``).  ``sound``: an :class:`app.sound.SoundOut` (footsteps, and
+    beats when ``beat_sound``) played :attr:`display_delay_s` behind the session clock, as the
+    window shows the robot; ``record_sound``: keep every beat and footstep in
+    :attr:`sound_events` (for ``--wav``).  Sinks with a ``start(session)`` method get it once
+    the clock has started.
     """
 
     def __init__(self, robot: Robot, source=None, *, sinks=(), realtime: bool = False, duration_s: float | None = 20.0,
                  controls: Controls | None = None, seed: int = 111, behind_warn_s: float = 0.05,
-                 resync_s: float = 0.5, score_every: int = 5, lock=None, stop_when=None, next_robot=None):
+                 resync_s: float = 0.5, score_every: int = 5, lock=None, stop_when=None, next_robot=None,
+                 sound=None, beat_sound: bool = True, record_sound: bool = False):
         self.robot = robot
         self.source = source
         self.sinks = list(sinks)
@@ -273,6 +289,17 @@ class Session:
         self._pending_scores = None
         self._tr_u = np.empty((units.STEPS_PER_DECISION, 12, 1))
         self._tr_out = np.zeros((units.STEPS_PER_DECISION, 4, 1))
+        self.sound = sound
+        self.beat_sound = beat_sound
+        self.record_sound = record_sound
+        #: every ``(t_s, kind)`` beat (kind corob.sonify.BEAT) and footstep (leg) so far, if ``record_sound``
+        self.sound_events: list[tuple[float, int]] = []
+        self.touchdown_count = 0
+        #: how far the window and the speaker trail the session clock: one decision, the input's
+        #: latency and a margin for the decision's compute (set when the run starts)
+        self.display_delay_s = units.DECISION_S + DISPLAY_MARGIN_S
+        self._steps = StepRecorder(robot.body)
+        self._feet = np.zeros(4, dtype=bool)
 
     def stop(self) -> None:
         self._stop = True
@@ -288,7 +315,15 @@ class Session:
         """Run until the duration is reached, ``stop()`` is called or a sink asks to stop."""
         self._reset_in_place(announce=False)
         self._offline = None  # the lazy onset schedule of a headless run, if the source has one
+        if self.sound is not None and self.realtime:
+            # The output's DAC stamps settle first (about 0.5 s on PulseAudio), so the first
+            # footsteps are heard on time; the session clock starts after that.
+            if self.sound.start(time.perf_counter()):
+                if not self.sound.wait_ready():
+                    self.event(f"sound: the output's timing never settled; {self.sound.status}", "WARN")
         self._t0 = time.perf_counter()
+        if self.sound is not None and self.sound._clock is not None:
+            self.sound.shift(self._t0 - self.sound._clock.t0)
         if self.source is not None:
             if self.realtime:
                 self.source.start(self._t0)
@@ -301,6 +336,12 @@ class Session:
                     self.queue.push(self.source.offline(self.duration_s or 60.0))
         # Read after start(): an audio input knows its real stream latency only once it is open.
         latency = float(getattr(self.source, "latency_s", 0.0) or 0.0)
+        self.display_delay_s = units.DECISION_S + latency + DISPLAY_MARGIN_S
+        if self.sound is not None:
+            self.sound.delay_s = self.display_delay_s
+        for s in self.sinks:
+            if hasattr(s, "start"):
+                s.start(self)
         hint = getattr(self.source, "period_hint_s", None)
         spd = units.STEPS_PER_DECISION
         try:
@@ -346,6 +387,8 @@ class Session:
         finally:
             if self.source is not None and self.realtime:
                 self.source.stop()
+            if self.sound is not None:
+                self.sound.stop()
             if self._scorer is not None:
                 self._scorer.shutdown(wait=True)
                 if self._pending_scores is not None and self._pending_scores.done():
@@ -360,6 +403,8 @@ class Session:
         self._t0 += seconds
         self._shift += seconds
         self.queue.shift(-seconds)
+        if self.sound is not None:
+            self.sound.shift(seconds)
 
     def to_session_time(self, perf_t: float) -> float:
         """A ``time.perf_counter()`` value on the session clock (decision j covers [0.1 j, 0.1 (j + 1)))."""
@@ -373,6 +418,7 @@ class Session:
         else:
             self.reset()
         self.tracker = SyncTracker(self.tracker.window_steps * units.STEP_S)
+        self._feet = self.robot.body.foot_contacts()
         if announce:
             self.event("reset")
 
@@ -383,13 +429,27 @@ class Session:
             self._stim[:] = 0.0
             used = []
         stim = self._stim if self.robot.has_filter else None
+        rec_steps = self._steps
+        rec_steps.clear()
         if self.lock is not None:
             with self.lock():
                 self.robot.frame(self.controls.i_dc, self.controls.theta_c, stim, tr_u=self._tr_u,
-                                 tr_out=self._tr_out)
+                                 tr_out=self._tr_out, observer=rec_steps, observe_every=1)
         else:
-            self.robot.frame(self.controls.i_dc, self.controls.theta_c, stim, tr_u=self._tr_u, tr_out=self._tr_out)
+            self.robot.frame(self.controls.i_dc, self.controls.theta_c, stim, tr_u=self._tr_u, tr_out=self._tr_out,
+                             observer=rec_steps, observe_every=1)
         body = self.robot.body
+        # A contact row is read after its physics step and shows the state at that step's start.
+        k, leg = touchdowns(rec_steps.contacts[:rec_steps.n], self._feet)
+        if rec_steps.n:
+            self._feet = rec_steps.contacts[rec_steps.n - 1].copy()
+        steps_at = [(t_frame + float(i) * body.timestep_s, int(g)) for i, g in zip(k, leg)]
+        self.touchdown_count += len(steps_at)
+        sounds = steps_at + ([(float(t), BEAT) for t in used] if self.beat_sound else [])
+        if self.sound is not None and sounds:
+            self.sound.play(sounds)
+        if self.record_sound:
+            self.sound_events.extend([(float(t), BEAT) for t in used] + steps_at)
         u = self._tr_u[:, :, 0].reshape(units.STEPS_PER_DECISION, 4, 3).copy()
         self.tracker.add(u, used, t_frame + units.DECISION_S)
         if self.frame % self.score_every == self.score_every - 1:
@@ -402,7 +462,9 @@ class Session:
                           targets_rad=self.robot.targets_rad.copy(), joints_rad=body.joint_angles().copy(),
                           contacts=body.foot_contacts(), compute_s=compute, behind_s=behind,
                           controls={"i_dc": self.controls.i_dc, "theta_c": self.controls.theta_c,
-                                    "stimulus_on": self.controls.stimulus_on})
+                                    "stimulus_on": self.controls.stimulus_on},
+                          onsets=tuple(used), qpos_steps=rec_steps.qpos[:rec_steps.n].copy(),
+                          touchdowns=tuple(steps_at))
         for s in self.sinks:
             s.frame(rec, self.scores, body)
         self.frame_times.append(time.perf_counter() - c0)

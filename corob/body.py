@@ -41,6 +41,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from corob import units
+from corob.errors import SetupError, UserError
 
 _GL_HELP = (
     "Rendering on a headless machine needs MUJOCO_GL=egl (with the libegl1 package) or "
@@ -59,6 +60,8 @@ except (AttributeError, OSError, RuntimeError) as _e:
 
 __all__ = [
     "PAPER_THETA_C",
+    "StepRecorder",
+    "touchdowns",
     "LIMBS",
     "Morphology",
     "MORPHOLOGIES",
@@ -184,7 +187,7 @@ class Morphology:
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
-            raise ValueError(f"Morphology.name must be a non-empty string, got {self.name!r}")
+            raise UserError(f"Morphology.name must be a non-empty string, got {self.name!r}")
         non_negative = {"kv_nms_per_rad", "armature_kgm2", "theta_c_amplitude"}
         signed = {"nominal_hip_units", "nominal_leg_units", "nominal_knee_units"}
         for f in fields(self):
@@ -192,21 +195,21 @@ class Morphology:
                 continue
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-                raise ValueError(f"Morphology.{f.name} must be a number, got {v!r}")
+                raise UserError(f"Morphology.{f.name} must be a number, got {v!r}")
             if not math.isfinite(v):
-                raise ValueError(f"Morphology.{f.name} must be finite, got {v!r}")
+                raise UserError(f"Morphology.{f.name} must be finite, got {v!r}")
             if f.name in signed:
                 continue
             if f.name in non_negative:
                 if v < 0:
-                    raise ValueError(f"Morphology.{f.name} must be >= 0, got {v!r}")
+                    raise UserError(f"Morphology.{f.name} must be >= 0, got {v!r}")
             elif v <= 0:
-                raise ValueError(f"Morphology.{f.name} must be > 0, got {v!r}")
+                raise UserError(f"Morphology.{f.name} must be > 0, got {v!r}")
         if self.hip_range_rad >= math.pi / 2:
-            raise ValueError(f"Morphology.hip_range_rad must be < pi/2, got {self.hip_range_rad!r}")
+            raise UserError(f"Morphology.hip_range_rad must be < pi/2, got {self.hip_range_rad!r}")
         steps = units.DECISION_S / self.timestep_s
         if steps < 1 - 1e-9 or abs(steps - round(steps)) > 1e-6 * steps:
-            raise ValueError(
+            raise UserError(
                 f"Morphology.timestep_s={self.timestep_s!r} does not divide the {units.DECISION_S} s decision "
                 f"interval ({steps:.4g} steps); use {units.DECISION_S}/n, e.g. 0.005 (20 steps)"
             )
@@ -248,13 +251,13 @@ def get_morphology(name: str) -> Morphology:
     try:
         return MORPHOLOGIES[name]
     except (KeyError, TypeError):
-        raise ValueError(f"unknown morphology {name!r}; valid names: {', '.join(sorted(MORPHOLOGIES))}") from None
+        raise UserError(f"unknown morphology {name!r}; valid names: {', '.join(sorted(MORPHOLOGIES))}") from None
 
 
 def _as_limb_array(x, what: str) -> np.ndarray:
     arr = np.broadcast_to(np.asarray(x, dtype=np.float64), (4,))
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} must be finite, got {x!r}")
+        raise UserError(f"{what} must be finite, got {x!r}")
     return arr
 
 
@@ -671,6 +674,45 @@ class Body:
         return self.instability()
 
 
+class StepRecorder:
+    """An observer for ``Robot.frame(observer=..., observe_every=1)``: the state after every
+    physics step of one decision, for a window that plays the decision back smoothly and for
+    footsteps placed to the physics step (5 ms), not to the decision (0.1 s).
+
+    After a decision: ``qpos`` (substeps, nq) and ``contacts`` (substeps, 4) bool, limbs in
+    CPG order; ``n`` steps recorded.  :meth:`clear` before each decision.
+    """
+
+    def __init__(self, body: "Body"):
+        self.qpos = np.zeros((body.substeps, body.model.nq))
+        self.contacts = np.zeros((body.substeps, 4), dtype=bool)
+        self.n = 0
+
+    def clear(self) -> None:
+        self.n = 0
+
+    def __call__(self, body: "Body", frame: int) -> None:
+        i = self.n
+        if i < self.qpos.shape[0]:
+            self.qpos[i] = body.data.qpos
+            self.contacts[i] = body.foot_contacts()
+            self.n = i + 1
+
+
+def touchdowns(contacts: np.ndarray, before: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Foot touchdowns in a run of contact samples: the samples where a foot that was in the
+    air touches the floor.
+
+    ``contacts`` (n, 4) bool, one row per physics step; ``before`` (4,) bool, the contacts just
+    before the first row.  Returns ``(step, leg)``, int arrays in time order (leg order within
+    a step), ``step`` indexing the rows of ``contacts``.
+    """
+    c = np.asarray(contacts, dtype=bool)
+    prev = np.vstack([np.asarray(before, dtype=bool)[None, :], c[:-1]])
+    step, leg = np.nonzero(c & ~prev)
+    return step, leg
+
+
 # --------------------------------------------------------------------------------------
 # Rendering (attached afterwards; GL is loaded only here)
 
@@ -688,7 +730,7 @@ def make_renderer(body: Body, width: int = 640, height: int = 480,
     except ValueError:  # a size beyond the offscreen buffer: the caller's mistake, said by MuJoCo
         raise
     except Exception as e:
-        raise RuntimeError(f"cannot create a MuJoCo renderer (MUJOCO_GL={backend}): {e}. {_GL_HELP}") from e
+        raise SetupError(f"cannot create a MuJoCo renderer (MUJOCO_GL={backend}): {e}. {_GL_HELP}") from e
 
     def render() -> np.ndarray:
         renderer.update_scene(body.data, camera=camera)
