@@ -1,6 +1,6 @@
 """Onset detector latency, cost and accuracy on a generated click track.
 
-Prints, for the default ``SpectralFluxDetector`` settings at each sample rate:
+Prints, for the default ``OnsetDetector`` settings at each sample rate:
 the algorithmic latency bound (``latency_s``: the longest an onset can wait before it is
 declared), the waits measured when the track is fed one hop at a time (from the onset's true
 sample to the last sample fed when it was declared), the processing time per hop fed one hop
@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from app.onsets import SpectralFluxDetector, detect_onsets
+from app.onsets import OnsetDetector, detect_onsets
 
 
 def click_track(sr, seconds, kind, snr_db, seed=0):
@@ -45,10 +45,9 @@ def main():
     ap.add_argument("--seconds", type=float, default=30.0)
     args = ap.parse_args()
     for sr in (44100, 48000):
-        det = SpectralFluxDetector(sr)
+        det = OnsetDetector(sr)
         print(f"== {sr} Hz: hop {det.hop} ({det.hop / sr * 1e3:.2f} ms), frame {det.frame} "
-              f"({det.frame / sr * 1e3:.1f} ms); latency bound {det.latency_s * 1e3:.2f} ms, "
-              f"warm-up {det.warmup_s * 1e3:.0f} ms")
+              f"({det.frame / sr * 1e3:.1f} ms); latency bound {det.latency_s * 1e3:.2f} ms")
         for kind in ("click", "burst"):
             x, truth = click_track(sr, args.seconds, kind, args.snr_db, seed=sr)
             det.reset()
@@ -57,11 +56,15 @@ def main():
             for i in range(0, x.size, det.hop):
                 for t in det.process(x[i:i + det.hop]):
                     declared.append((t, (i + det.hop) / sr))
+            declared = [(t, w) for t, w in declared if t > 0.05]  # the noise floor's own start at 0 s
             live_us = (time.perf_counter() - t_start) / (x.size / det.hop) * 1e6
             t_start = time.perf_counter()
             offline = detect_onsets(x, sr)
             offline_us = (time.perf_counter() - t_start) / (x.size / det.hop) * 1e6
             got = np.array([t for t, _ in declared])
+            if got.size == 0:
+                print(f"  {kind:5s} SNR {args.snr_db:g} dB, {truth.size} onsets: none found")
+                continue
             d = np.abs(got[None, :] - truth[:, None])
             j = d.argmin(axis=1)
             hit = d[np.arange(truth.size), j] <= 0.010
@@ -73,7 +76,7 @@ def main():
                   f"p95 {np.percentile(np.abs(err), 95):.3f} max {np.abs(err).max():.3f} ms")
             print(f"        wait to declare: median {np.median(waits):.2f} ms, max {waits.max():.2f} ms; "
                   f"per hop {live_us:.0f} us live (hop by hop), {offline_us:.1f} us offline; "
-                  f"streaming == offline: {np.array_equal(got, offline[:got.size]) and got.size == offline.size}")
+                  f"streaming == offline: {np.array_equal(got, offline[offline > 0.05])}")
 
 
 if __name__ == "__main__":

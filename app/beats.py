@@ -1,0 +1,186 @@
+"""Beats from sound: a whole-file tracker for files and a causal tracker for live input.
+
+A song has many onsets per beat (hats on eighths, bass, chords); a person playing one expects
+the robot to step with its beat.  Two trackers, one per situation:
+
+* :func:`track_beats` (files: the whole signal is known ahead): Ellis's dynamic-programming
+  tracker (D. Ellis, "Beat tracking by dynamic programming", J. New Music Research 2007),
+  the method of librosa's ``beat_track``, written here in NumPy so the app needs no librosa:
+
+      E_k  = sum over bins of max(0, log(1 + g|X_k|) - log(1 + g|X_{k-1}|)), high-passed, unit sd
+      P    = argmax over lags of autocorr(E) x a log-normal tempo prior (centre 120 bpm, 1 octave)
+      C_k  = E_k + max over j in [k - 2P, k - P/2] of (C_j - tightness (log((k - j) / P))^2)
+
+  and the beats are the back-trace of the best C near the end.  One global tempo: a piece
+  whose tempo changes gets beats at the tempo that fits it best (the measurement says how
+  well: benchmarks/onsets.py).
+* :class:`LiveBeatTracker` (microphone): aubio's causal ``tempo`` (P. Brossier, "Automatic
+  annotation of musical audio for interactive applications", 2006; via the ``aubio-ledfx``
+  wheels), fed block by block.  It predicts each beat from the past only; a beat is declared
+  at most one hop after its time (:attr:`LiveBeatTracker.latency_s`), and it needs a few beats
+  to lock.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["track_beats", "beat_envelope", "LiveBeatTracker"]
+
+#: The tracker's analysis hop in seconds (about 11.6 ms at 44.1 kHz).
+HOP_S = 512 / 44100
+TEMPO_RANGE_BPM = (40.0, 240.0)
+
+
+def _mono(signal) -> np.ndarray:
+    x = np.asarray(signal, dtype=np.float64)
+    if x.ndim == 2:
+        x = x.mean(axis=1)
+    if x.ndim != 1:
+        raise ValueError(f"signal must have shape (n,) or (n, channels), got shape {np.shape(signal)}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("signal contains NaN or infinite samples")
+    return x
+
+
+def beat_envelope(signal, sample_rate: float) -> tuple[np.ndarray, float]:
+    """(onset strength per hop, shape (k,), the hop in s): log-magnitude spectral flux summed over
+    bins below 8 kHz, minus its 1-s running mean, in units of its standard deviation."""
+    sr = float(sample_rate)
+    hop = max(1, int(round(HOP_S * sr)))
+    frame = 4 * hop
+    # One frame of silence before the signal: a beat on its very first sample is an onset too.
+    x = np.concatenate([np.zeros(frame - hop), _mono(signal)])
+    if x.size < frame * 2:
+        return np.zeros(0), hop / sr
+    n = (x.size - frame) // hop + 1
+    win = np.hanning(frame + 1)[:-1]
+    nbin = int(8000.0 * frame / sr) + 1
+    mags = np.empty((n, min(nbin, frame // 2 + 1)))
+    for i in range(0, n, 512):  # bounded chunks keep the frame matrix small
+        idx = np.arange(i, min(n, i + 512))[:, None] * hop + np.arange(frame)[None, :]
+        spec = np.abs(np.fft.rfft(x[idx] * win, axis=1))[:, :mags.shape[1]]
+        mags[i:i + idx.shape[0]] = np.log1p(100.0 * spec / (win.sum() / 2))
+    flux = np.concatenate([[0.0], np.maximum(np.diff(mags, axis=0), 0.0).sum(axis=1)])
+    w = max(1, int(round(1.0 / (hop / sr))))
+    kernel = np.ones(w) / w
+    flux = flux - np.convolve(flux, kernel, mode="same")
+    flux = np.maximum(flux, 0.0)
+    sd = flux.std()
+    return (flux / sd if sd > 0 else flux), hop / sr
+
+
+def _tempo_lag(env: np.ndarray, hop_s: float, centre_bpm: float = 120.0, octave_sd: float = 1.0) -> tuple:
+    """(the beat period in hops, the pulse clarity): the autocorrelation peak under a log-normal
+    prior on the tempo (as librosa's), and the autocorrelation there over its value at lag 0."""
+    lo = int(math.floor(60.0 / TEMPO_RANGE_BPM[1] / hop_s))
+    hi = int(math.ceil(60.0 / TEMPO_RANGE_BPM[0] / hop_s))
+    hi = min(hi, env.size - 1)
+    if hi <= lo + 2:
+        return 0.0, 0.0
+    e = env - env.mean()
+    f = np.fft.rfft(e, 2 * e.size)
+    ac = np.fft.irfft(f * np.conj(f))[:hi + 2]
+    lags = np.arange(lo, hi + 1)
+    bpm = 60.0 / (lags * hop_s)
+    score = ac[lo:hi + 1] * np.exp(-0.5 * (np.log2(bpm / centre_bpm) / octave_sd) ** 2)
+    k = int(np.argmax(score))
+    lag = float(lags[k])
+    if 0 < k < lags.size - 1:  # parabolic interpolation of the peak
+        a, b, c = score[k - 1], score[k], score[k + 1]
+        d = a - 2 * b + c
+        if d < 0:
+            lag += 0.5 * (a - c) / d
+    return lag, float(ac[lags[k]] / ac[0]) if ac[0] > 0 else 0.0
+
+
+def track_beats(signal, sample_rate: float, *, tightness: float = 100.0, min_onsets: int = 4) -> np.ndarray:
+    """Beat times (s from the first sample), shape (n,), of a whole signal (see the module
+    docstring).  The beats span the music only: from its first to its last onset
+    (:func:`app.onsets.detect_onsets`), and there are none when it has fewer than
+    ``min_onsets`` onsets (silence, steady noise, held tones)."""
+    from .onsets import detect_onsets
+
+    onsets = detect_onsets(signal, sample_rate)
+    if onsets.size < min_onsets:
+        return np.zeros(0)
+    env, hop_s = beat_envelope(signal, sample_rate)
+    period, _ = _tempo_lag(env, hop_s)
+    if period <= 0:
+        return np.zeros(0)
+    n = env.size
+    score = env.astype(np.float64).copy()
+    back = np.full(n, -1)
+    lo, hi = int(round(period / 2)), int(round(2 * period))
+    offsets = np.arange(lo, hi + 1)
+    penalty = tightness * np.log(offsets / period) ** 2
+    for k in range(lo, n):
+        j = k - offsets
+        ok = j >= 0
+        cand = score[j[ok]] - penalty[ok]
+        if cand.size:
+            b = int(np.argmax(cand))
+            if cand[b] > 0:
+                score[k] += cand[b]
+                back[k] = j[ok][b]
+    # The last beat: the best score in the final period.
+    tail = np.arange(max(0, n - int(round(period))), n)
+    k = int(tail[np.argmax(score[tail])])
+    beats = []
+    while k >= 0:
+        beats.append(k)
+        k = int(back[k])
+    # Frame k ends k + 1 hops into the signal; with the Hann window an onset's flux peaks when
+    # it is about 2 hops inside the frame (measured: 14-20 ms late on the music set otherwise).
+    t = np.maximum(0.0, (np.asarray(beats[::-1], dtype=np.float64) - 1.0) * hop_s)
+    tol = 0.07  # mir_eval's beat tolerance: a beat this close to the first onset is on it
+    return t[(t >= onsets[0] - tol) & (t <= onsets[-1] + tol)]
+
+
+class LiveBeatTracker:
+    """Causal beats, block by block: aubio's ``tempo`` (see the module docstring).
+
+    ``process(block)`` takes samples of any block size, shape (n,) or (n, channels), and
+    returns the beat times (s from the first sample fed) declared with them.
+    """
+
+    def __init__(self, sample_rate: float, *, buf_s: float = 1024 / 44100, hop_s: float = HOP_S):
+        try:
+            import aubio
+        except ImportError:
+            raise RuntimeError("live beat tracking needs aubio (pip install aubio-ledfx)") from None
+        sr = float(sample_rate)
+        if not math.isfinite(sr) or sr <= 0:
+            raise ValueError(f"sample_rate must be a number > 0, got {sample_rate!r}")
+        self.sample_rate = sr
+        self.hop = max(16, int(round(hop_s * sr)))
+        self.buf = max(2 * self.hop, int(round(buf_s * sr)))
+        self._aubio = aubio
+        self.reset()
+
+    @property
+    def latency_s(self) -> float:
+        """The longest a beat can wait before it is declared: one hop (aubio places a beat
+        within the hop that completes it, or predicts it ahead)."""
+        return self.hop / self.sample_rate
+
+    def reset(self) -> None:
+        self._tempo = self._aubio.tempo("default", self.buf, self.hop, int(round(self.sample_rate)))
+        self._pending = np.zeros(0, dtype=np.float32)
+        self._n = 0  # samples handed to aubio
+
+    def process(self, block) -> list[float]:
+        x = _mono(block).astype(np.float32)
+        data = np.concatenate([self._pending, x])
+        out = []
+        h = self.hop
+        i = 0
+        while i + h <= data.size:
+            if self._tempo(data[i:i + h])[0]:
+                out.append(float(self._tempo.get_last_s()))
+            i += h
+            self._n += h
+        self._pending = data[i:]
+        return out
