@@ -27,7 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from app.onsets import INPUT_CHOICES, OnsetDetector
+from corob.errors import UserError
+
+from app.onsets import INPUT_CHOICES, SpectralFluxDetector
 
 __all__ = ["AudioError", "AudioUnavailable", "AudioInputError", "AudioFileError", "list_devices",
            "MicrophoneSource", "FileSource", "SampleClock", "OutputClock", "open_output", "clock_offset"]
@@ -36,7 +38,7 @@ PORTAUDIO_MISSING = "sounddevice needs the PortAudio library (apt install libpor
 FILE_FORMATS = "WAV, FLAC, OGG (and the other formats libsndfile reads: AIFF, MP3, ...)"
 
 
-class AudioError(RuntimeError):
+class AudioError(UserError, RuntimeError):
     """Base of the audio errors; the message is meant for the user as it stands."""
 
 
@@ -268,8 +270,8 @@ class MicrophoneSource:
     """Onsets from an audio input device (see the module docstring for the timing).
 
     ``device``: PortAudio index or name substring (None: the default input); ``sample_rate``
-    in Hz (None: the device's); ``detector``: keywords of :class:`~app.onsets.OnsetDetector`;
-    the stream's block is one detector hop.
+    in Hz (None: the device's); ``hop``, ``frame`` and ``detector``: the
+    :class:`~app.onsets.SpectralFluxDetector`'s settings; the stream's block is one hop.
     Raises :class:`AudioInputError` when there is no such input device; ``start()`` raises it
     when the device cannot be opened.  Onsets flow once the stamps have settled
     (:meth:`wait_ready`; about 1.5 to 3 s after ``start()`` on PulseAudio, at once on plain ALSA).
@@ -279,7 +281,7 @@ class MicrophoneSource:
     #: Deliver onsets after this long even if the stamps never settle (see :class:`SampleClock`).
     SETTLE_MAX_S = 3.0
 
-    def __init__(self, device=None, sample_rate=None, **detector):
+    def __init__(self, device=None, sample_rate=None, hop: int = 128, frame: int = 512, **detector):
         try:
             sd = _sounddevice()
         except AudioUnavailable as e:
@@ -304,11 +306,11 @@ class MicrophoneSource:
         self.device_name = str(info["name"])
         self._max_channels = int(info["max_input_channels"])
         self.sample_rate = float(sample_rate or info["default_samplerate"])
-        self.detector = OnsetDetector(self.sample_rate, **detector)
+        self.detector = SpectralFluxDetector(self.sample_rate, hop=hop, frame=frame, **detector)
         self.name = f"mic ({self.device_name}, device {self.device})"
         # What the session waits for: the device's buffering, one block, the detector's wait,
         # and a few milliseconds for the worker thread to wake.
-        self.latency_s = float(info["default_low_input_latency"]) + self.detector.hop / self.sample_rate \
+        self.latency_s = float(info["default_low_input_latency"]) + hop / self.sample_rate \
             + self.detector.latency_s + 0.005
         self._stream = None
         self._thread = None
@@ -467,7 +469,7 @@ class FileSource:
     at ``play_start_s + file time``.  Silent, ``play_start_s`` is the session time of
     ``start()``; audible, it is when the file's first sample reaches the speaker: the output
     plays silence until its timing has settled (:class:`OutputClock`), so no onset is late.
-    ``detector``: keywords of :class:`~app.onsets.OnsetDetector`.
+    ``detector``: keywords of :class:`~app.onsets.SpectralFluxDetector`.
     """
 
     period_hint_s = None
@@ -498,7 +500,7 @@ class FileSource:
         self.device = device
         self._block = int(block)
         self._detector_kw = detector
-        self.detector = OnsetDetector(self.sample_rate, **detector)
+        self.detector = SpectralFluxDetector(self.sample_rate, **detector)
         self.name = f"file {self.path.name}"
         self._onsets: np.ndarray | None = None
         self._lock = threading.Lock()
@@ -517,17 +519,17 @@ class FileSource:
         """All onsets of the file (s from its start), shape (n,): the detector fed block by block."""
         if self._onsets is None:
             mono = self.data.mean(axis=1)
-            det = OnsetDetector(self.sample_rate, **self._detector_kw)
+            det = SpectralFluxDetector(self.sample_rate, **self._detector_kw)
             out = []
             for i in range(0, mono.size, self._block):
                 out += det.process(mono[i:i + self._block])
-            out += det.flush(self.duration_s)  # the look-ahead at the end
-            self._onsets = np.asarray(out, dtype=np.float64)
+            out += det.process(np.zeros(det.frame))  # flush the look-ahead at the end
+            self._onsets = np.asarray([t for t in out if t < self.duration_s], dtype=np.float64)
         return self._onsets
 
     def offline(self, duration_s: float) -> np.ndarray:
         if not isinstance(duration_s, (int, float)) or isinstance(duration_s, bool) or not duration_s >= 0:
-            raise ValueError(f"duration_s must be a number of seconds >= 0, got {duration_s!r}")
+            raise UserError(f"duration_s must be a number of seconds >= 0, got {duration_s!r}")
         t = self.onsets()
         return t[t < duration_s].copy()
 

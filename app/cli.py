@@ -14,20 +14,14 @@ __all__ = ["main"]
 
 
 def build_parser():
-    from app import play
+    from . import play
 
-    parser = core_cli.build_parser()
-    sub = next(a for a in parser._subparsers._group_actions if a.dest == "command")  # noqa: SLF001 (argparse API)
-    play.add_parser(sub)
-    return parser
+    return core_cli.build_parser(extra_commands=(play.add_parser,))
 
 
 def main(argv=None) -> int:
-    from app.play import PlayError
-
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    return core_cli.dispatch(args, extra_errors=(PlayError,))
+    # The app's input errors (PlayError, AudioError, KeyboardInputError) are corob.errors.UserErrors.
+    return core_cli.dispatch(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -15,10 +15,12 @@ import time
 
 import numpy as np
 
+from corob.errors import UserError
+
 __all__ = ["TapSource", "TerminalTaps", "KeyboardInputError"]
 
 
-class KeyboardInputError(RuntimeError):
+class KeyboardInputError(UserError, RuntimeError):
     """Terminal key input is not possible here (stdin is not a terminal)."""
 
 
@@ -36,7 +38,7 @@ class TapSource:
 
     def __init__(self, name: str = "keyboard (space)", min_interval_s: float = 0.05):
         if isinstance(min_interval_s, bool) or not isinstance(min_interval_s, (int, float)) or not min_interval_s >= 0:
-            raise ValueError(f"min_interval_s must be a number of seconds >= 0, got {min_interval_s!r}")
+            raise UserError(f"min_interval_s must be a number of seconds >= 0, got {min_interval_s!r}")
         self.name = name
         self.min_interval_s = float(min_interval_s)
         self._t0: float | None = None

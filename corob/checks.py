@@ -19,6 +19,8 @@ import math
 import numbers
 import os
 
+from corob.errors import UserError
+
 __all__ = ["Number", "Integer", "available_cores", "nonempty_name", "workers_arg", "window_arg",
            "check_workers", "check_workers", "I_DC", "THETA_C", "RENDER_S", "RENDER_S", "THETA_C_AMPLITUDE", "RATIO", "T0_S", "JITTER", "DURATION_S", "TIME_S", "SEED",
            "REPEATS", "CPG_STEPS", "BURN_IN", "MAX_LAG", "FPS", "PIXELS", "SKIP_EVERY", "POP", "GENERATIONS",
@@ -61,10 +63,10 @@ class Number:
     def check(self, value, name: str) -> float:
         """``value`` as a float, or a ValueError ``NAME must be <valid>, got VALUE``."""
         if isinstance(value, bool) or not isinstance(value, numbers.Real):
-            raise ValueError(f"{name} must be {self.valid}, got {value!r}")
+            raise UserError(f"{name} must be {self.valid}, got {value!r}")
         v = float(value)
         if not self._ok(v):
-            raise ValueError(f"{name} must be {self.valid}, got {value!r}")
+            raise UserError(f"{name} must be {self.valid}, got {value!r}")
         return v
 
     def __call__(self, text: str) -> float:
@@ -115,10 +117,10 @@ class Integer:
     def check(self, value, name: str) -> int:
         """``value`` as an int, or a ValueError ``NAME must be <valid>, got VALUE``."""
         if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-            raise ValueError(f"{name} must be {self.valid}, got {value!r}")
+            raise UserError(f"{name} must be {self.valid}, got {value!r}")
         v = int(value)
         if not self._ok(v):
-            raise ValueError(f"{name} must be {self.valid}, got {value!r}")
+            raise UserError(f"{name} must be {self.valid}, got {value!r}")
         return v
 
     def __call__(self, text: str) -> int:
@@ -152,7 +154,7 @@ def check_workers(workers: int | None, oversubscribe: bool, option: str = "--wor
     """Refuse more workers than cores unless asked: each is a process with its own MuJoCo body and memory."""
     cores = available_cores()
     if workers is not None and workers > cores and not oversubscribe:
-        raise ValueError(f"{option} must be a whole number in [1, {cores}] (the cores available; add "
+        raise UserError(f"{option} must be a whole number in [1, {cores}] (the cores available; add "
                          f"--oversubscribe to run more processes than cores), got {workers}")
 
 

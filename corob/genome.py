@@ -21,6 +21,7 @@ from typing import Iterable
 import numpy as np
 
 from corob import units
+from corob.errors import UserError
 
 __all__ = [
     "ALLELE_MIN",
@@ -48,7 +49,7 @@ N_FILTER = 6
 N_LIMBS = 4
 
 
-class GenomeError(ValueError):
+class GenomeError(UserError):
     """A genome that cannot be decoded: wrong length, non-integer or out-of-range allele."""
 
 

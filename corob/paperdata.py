@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from corob.genome import CPGGenome, GenomeFile, read_genome_file
+from corob.errors import UserError
 
 __all__ = ["DATA_DIR", "path", "Champion", "champions", "cpg_alldata", "evolution_final"]
 
@@ -55,7 +56,7 @@ def champions(body: str | None = None) -> list[Champion]:
     out = []
     for b in BODIES if body is None else (body,):
         if b not in BODIES:
-            raise ValueError(f"unknown body {b!r}; valid: {', '.join(BODIES)}")
+            raise UserError(f"unknown body {b!r}; valid: {', '.join(BODIES)}")
         pat = re.compile(rf"^{_PREFIX[b]}_run(\d)_brain(\d)\.txt$")
         for p in sorted(DATA_DIR.iterdir()):
             m = pat.match(p.name)
@@ -71,7 +72,7 @@ def champions(body: str | None = None) -> list[Champion]:
 def cpg_alldata(body: str, tilt: str = "forward") -> GenomeFile:
     """``cpg_{,short_}alldata_5runs_{forward,notilt}.txt`` (MODEL 8.3)."""
     if body not in BODIES or tilt not in ("forward", "notilt"):
-        raise ValueError(f"body must be one of {BODIES} and tilt 'forward' or 'notilt', got {body!r}, {tilt!r}")
+        raise UserError(f"body must be one of {BODIES} and tilt 'forward' or 'notilt', got {body!r}, {tilt!r}")
     stem = "cpg_alldata" if body == "normal" else "cpg_short_alldata"
     return read_genome_file(path(f"{stem}_5runs_{tilt}.txt"))
 
@@ -79,5 +80,5 @@ def cpg_alldata(body: str, tilt: str = "forward") -> GenomeFile:
 def evolution_final(body: str, run: int) -> GenomeFile:
     """``nsga_unity{,short}_t4_g200_{run}_final.txt`` (MODEL 8.2): the re-evaluated final population."""
     if body not in BODIES or run not in range(1, 6):
-        raise ValueError(f"body must be one of {BODIES} and run 1..5, got {body!r}, {run!r}")
+        raise UserError(f"body must be one of {BODIES} and run 1..5, got {body!r}, {run!r}")
     return read_genome_file(path(f"nsga_{_PREFIX[body]}_t4_g200_{run}_final.txt"))

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from corob import analysis, paperdata
+from corob.errors import UserError
 from corob.genome import read_genome_file, read_grid
 
 __all__ = [
@@ -88,7 +89,7 @@ def _pd():
 
 def _check_body(body: str) -> None:
     if body not in BODIES:
-        raise ValueError(f"unknown body {body!r}; valid: {', '.join(BODIES)}")
+        raise UserError(f"unknown body {body!r}; valid: {', '.join(BODIES)}")
 
 
 # ---------------------------------------------------------------------------------------
@@ -124,7 +125,7 @@ def alldata_frame(body: str, tilt: str = "forward"):
     rows = []
     for r in f.records:
         if len(r.fitness) != len(ALLDATA_COLUMNS):
-            raise ValueError(f"{f.path}:{r.line}: expected {len(ALLDATA_COLUMNS)} values, got {len(r.fitness)}")
+            raise UserError(f"{f.path}:{r.line}: expected {len(ALLDATA_COLUMNS)} values, got {len(r.fitness)}")
         rows.append(r.fitness)
     df = pd.DataFrame(rows, columns=list(ALLDATA_COLUMNS))
     df["run"] = df["run"].astype(int)
@@ -164,7 +165,7 @@ def upright_frame(tilt: str = "forward", labels: str = "correct"):
     """
     pd = _pd()
     if labels not in ("correct", "paper"):
-        raise ValueError(f"labels must be 'correct' or 'paper', got {labels!r}")
+        raise UserError(f"labels must be 'correct' or 'paper', got {labels!r}")
     parts = []
     for body in BODIES:
         d = alldata_frame(body, tilt)
@@ -284,7 +285,7 @@ def period_flexibility(period_grid, *, no_period: float = 0.0) -> float:
     """
     g = np.asarray(period_grid, dtype=float)
     if g.shape != (21, 9):
-        raise ValueError(f"period_grid must have shape (21, 9), got {g.shape}")
+        raise UserError(f"period_grid must have shape (21, 9), got {g.shape}")
     y0, y1 = g[_ROW_I05, _COL_THETA0], g[_ROW_I07, _COL_THETA0]
     if y0 == 0:
         return float(no_period)

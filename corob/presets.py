@@ -26,6 +26,7 @@ from pathlib import Path
 
 from corob import analysis
 from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
+from corob.errors import UserError
 from corob.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
 
 __all__ = ["Preset", "PresetError", "search_path", "available", "load", "default_name", "best_filter_record",
@@ -38,7 +39,7 @@ DEFAULT_FILE = "DEFAULT"
 DEFAULT_NAME = "S3-4"
 
 
-class PresetError(ValueError):
+class PresetError(UserError):
     """An unknown preset name or a broken preset file."""
 
 

@@ -14,6 +14,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from corob import units
+from corob.errors import UserError
 from corob.genome import IMPULSE_HEIGHT
 
 __all__ = ["impulse_train", "onsets_to_train", "lowpass", "stimulus_period_steps"]
@@ -21,14 +22,14 @@ __all__ = ["impulse_train", "onsets_to_train", "lowpass", "stimulus_period_steps
 
 def _check_int(name, value, minimum):
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+        raise UserError(f"{name} must be an integer >= {minimum}, got {value!r}")
     return int(value)
 
 
 def stimulus_period_steps(ratio: float, t0_s: float) -> int:
     """The delivered period in whole CPG steps for a stimulus at ``ratio`` x the natural period ``t0_s``."""
     if not (math.isfinite(t0_s) and math.isfinite(ratio) and t0_s > 0 and ratio > 0):
-        raise ValueError(f"ratio and t0_s must be positive finite numbers, got ratio={ratio!r}, t0_s={t0_s!r}")
+        raise UserError(f"ratio and t0_s must be positive finite numbers, got ratio={ratio!r}, t0_s={t0_s!r}")
     return units.period_steps(ratio * t0_s)
 
 
@@ -45,7 +46,7 @@ def impulse_train(period_steps: int, n_steps: int, skip_every=4, jitter: float =
     n_steps = _check_int("n_steps", n_steps, 0)
     if isinstance(jitter, (bool, np.bool_)) or not isinstance(jitter, (int, float, np.integer, np.floating)) \
             or not np.isfinite(jitter) or jitter < 0:
-        raise ValueError(f"jitter must be a non-negative fraction of the period, got {jitter!r}")
+        raise UserError(f"jitter must be a non-negative fraction of the period, got {jitter!r}")
     if skip_every not in (None, 0):
         skip_every = _check_int("skip_every", skip_every, 1)
     idx = np.arange(0, n_steps, period_steps)
@@ -68,7 +69,7 @@ def onsets_to_train(onset_times_s, n_steps: int, *, start_s: float = 0.0) -> np.
     n_steps = _check_int("n_steps", n_steps, 0)
     t = np.asarray(onset_times_s, dtype=np.float64).ravel()
     if not np.all(np.isfinite(t)):
-        raise ValueError("onset times must be finite numbers of seconds")
+        raise UserError("onset times must be finite numbers of seconds")
     # An onset exactly on a step boundary (k * STEP_S, as analysis.onset_times returns) must land
     # in step k; the division can round it to just below k.
     k = np.floor((t - start_s) / units.STEP_S + 1e-9).astype(np.int64)
@@ -86,8 +87,8 @@ def lowpass(train, rate: float) -> np.ndarray:
     """
     x = np.asarray(train, dtype=np.float64)
     if x.ndim != 1:
-        raise ValueError(f"train must be 1-D, got shape {x.shape}")
+        raise UserError(f"train must be 1-D, got shape {x.shape}")
     if not rate > 0:
-        raise ValueError(f"rate (the filter's Gamma) must be positive, got {rate!r}")
+        raise UserError(f"rate (the filter's Gamma) must be positive, got {rate!r}")
     f = rate * units.DT_CU
     return lfilter([IMPULSE_HEIGHT * f], [1.0, -np.exp(-f)], x)

@@ -16,6 +16,7 @@ import numpy as np
 
 from corob import units
 from corob.body import Body, make_renderer
+from corob.errors import SetupError, UserError
 from corob.evaluate import Schedule, rollout
 
 __all__ = ["record_video", "write_frames", "check_output", "FORMATS"]
@@ -28,14 +29,14 @@ def check_output(out, name: str = "out") -> Path:
     one-line ValueError naming ``name``; checked before anything is simulated."""
     out = Path(out)
     if out.suffix.lower() not in FORMATS:
-        raise ValueError(f"{name} must be a .mp4, .gif or .png file, got {str(out)!r}")
+        raise UserError(f"{name} must be a .mp4, .gif or .png file, got {str(out)!r}")
     folder = out.parent
     if not folder.is_dir():
-        raise ValueError(f"{name} {str(out)!r}: the folder {str(folder)!r} does not exist; create it first")
+        raise UserError(f"{name} {str(out)!r}: the folder {str(folder)!r} does not exist; create it first")
     if out.is_dir():
-        raise ValueError(f"{name} {str(out)!r} is a folder; give a file name ending in .mp4, .gif or .png")
+        raise UserError(f"{name} {str(out)!r} is a folder; give a file name ending in .mp4, .gif or .png")
     if not os.access(folder, os.W_OK):
-        raise ValueError(f"{name} {str(out)!r}: the folder {str(folder)!r} is not writable")
+        raise UserError(f"{name} {str(out)!r}: the folder {str(folder)!r} is not writable")
     return out
 
 
@@ -74,12 +75,12 @@ def _write(frames, out: Path, fps: float, shown: Path) -> None:
     it = iter(frames)
     first = next(it, None)
     if first is None:
-        raise ValueError("no frames to write")
+        raise UserError("no frames to write")
     if out.suffix.lower() == ".png":
         try:
             import imageio.v3 as iio
         except ImportError:
-            raise RuntimeError("writing PNG needs imageio: pip install 'corob[render]'") from None
+            raise SetupError("writing PNG needs imageio: pip install 'corob[render]'") from None
         idx = np.linspace(0, len(frames) - 1, min(8, len(frames))).round().astype(int)
         tiles = [frames[i] for i in idx]
         cols = min(4, len(tiles))
@@ -90,14 +91,14 @@ def _write(frames, out: Path, fps: float, shown: Path) -> None:
     try:
         import imageio.v2 as imageio
     except ImportError:
-        raise RuntimeError("writing video needs imageio and imageio-ffmpeg: pip install 'corob[render]'") from None
+        raise SetupError("writing video needs imageio and imageio-ffmpeg: pip install 'corob[render]'") from None
     kwargs = {"fps": fps}
     if out.suffix.lower() == ".mp4":
         kwargs.update(codec="libx264", quality=7, macro_block_size=8)
     try:
         w = imageio.get_writer(out, **kwargs)
     except Exception as e:  # a missing ffmpeg backend surfaces here
-        raise RuntimeError(f"cannot write {shown}: {e}. MP4 needs imageio-ffmpeg: pip install 'corob[render]'") from e
+        raise SetupError(f"cannot write {shown}: {e}. MP4 needs imageio-ffmpeg: pip install 'corob[render]'") from e
     with w:
         w.append_data(first)
         for f in it:
@@ -121,10 +122,10 @@ def record_video(genome, body: Body, schedule: Schedule, out, *, seed: int = 111
     per_frame = steps_per_s // fps  # physics steps between video frames
     if per_frame < 1 or steps_per_s % fps:
         divisors = [d for d in range(1, 101) if steps_per_s % d == 0]
-        raise ValueError(f"fps must divide {steps_per_s} (physics steps per second): one of "
+        raise UserError(f"fps must divide {steps_per_s} (physics steps per second): one of "
                          f"{', '.join(map(str, divisors))}, got {fps}")
     if schedule.frames < 1:
-        raise ValueError(f"the schedule must hold at least one decision, got {schedule.frames}")
+        raise UserError(f"the schedule must hold at least one decision, got {schedule.frames}")
     n_total = schedule.frames * body.substeps // per_frame  # frames the observer will see at most
     png = out.suffix.lower() == ".png"
     keep = set(np.linspace(0, max(n_total - 1, 0), min(8, max(n_total, 1))).round().astype(int).tolist())
@@ -159,14 +160,14 @@ def _record_streaming(genome, body, schedule, tmp: Path, out: Path, render, fps,
     try:
         import imageio.v2 as imageio
     except ImportError:
-        raise RuntimeError("writing video needs imageio and imageio-ffmpeg: pip install 'corob[render]'") from None
+        raise SetupError("writing video needs imageio and imageio-ffmpeg: pip install 'corob[render]'") from None
     kwargs = {"fps": fps}
     if out.suffix.lower() == ".mp4":
         kwargs.update(codec="libx264", quality=7, macro_block_size=8)
     try:
         w = imageio.get_writer(tmp, **kwargs)
     except Exception as e:  # a missing ffmpeg backend surfaces here
-        raise RuntimeError(f"cannot write {out}: {e}. MP4 needs imageio-ffmpeg: pip install 'corob[render]'") from e
+        raise SetupError(f"cannot write {out}: {e}. MP4 needs imageio-ffmpeg: pip install 'corob[render]'") from e
     with w:
         return rollout(genome, body, schedule, observer=lambda b, j: w.append_data(render()),
                        observe_every=per_frame, **kw)

@@ -30,6 +30,7 @@ import numpy as np
 from deap import base, creator, tools
 
 from corob import __version__
+from corob.errors import UserError
 from corob.genome import ALLELE_MAX, ALLELE_MIN, CPG_LENGTH, FILTER_LENGTH, GenomeError, read_genome_file
 from corob.evolve import parallel
 
@@ -48,7 +49,7 @@ if not hasattr(creator, "CorobFitness4"):
     creator.create("CorobIndividual3", list, fitness=creator.CorobFitness3)
 
 
-class EvolutionError(ValueError):
+class EvolutionError(UserError):
     """A run that cannot start or continue: a bad configuration, a broken checkpoint."""
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import multiprocessing as mp
 from dataclasses import dataclass
 
+from corob.errors import SetupError, UserError
+
 __all__ = ["EvalResult", "evaluate_one", "make_pool", "LocalPool"]
 
 
@@ -55,7 +57,7 @@ class LocalPool:
 
     def __init__(self, workers: int | None = None, backend: str = "processes", address: str | None = None):
         if backend not in ("processes", "ray"):
-            raise ValueError(f"backend must be 'processes' or 'ray', got {backend!r}")
+            raise UserError(f"backend must be 'processes' or 'ray', got {backend!r}")
         from corob import checks
 
         # None: every core this process may use; 0 is refused rather than read as "all".
@@ -67,7 +69,7 @@ class LocalPool:
                 import ray
                 from ray.util.multiprocessing import Pool as RayPool
             except ImportError:
-                raise RuntimeError("the Ray backend needs ray: pip install 'corob[cluster]'") from None
+                raise SetupError("the Ray backend needs ray: pip install 'corob[cluster]'") from None
             if not ray.is_initialized():
                 ray.init(address=address, num_cpus=None if address else self.workers, include_dashboard=False,
                          log_to_driver=False)
