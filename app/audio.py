@@ -29,7 +29,7 @@ import numpy as np
 
 from corob.errors import UserError
 
-from app.onsets import INPUT_CHOICES, SpectralFluxDetector
+from app.onsets import EVENT_CHOICES, INPUT_CHOICES, OnsetDetector
 
 __all__ = ["AudioError", "AudioUnavailable", "AudioInputError", "AudioFileError", "list_devices",
            "MicrophoneSource", "FileSource", "SampleClock", "OutputClock", "open_output", "clock_offset"]
@@ -270,8 +270,9 @@ class MicrophoneSource:
     """Onsets from an audio input device (see the module docstring for the timing).
 
     ``device``: PortAudio index or name substring (None: the default input); ``sample_rate``
-    in Hz (None: the device's); ``hop``, ``frame`` and ``detector``: the
-    :class:`~app.onsets.SpectralFluxDetector`'s settings; the stream's block is one hop.
+    in Hz (None: the device's); ``events``: ``"onsets"`` (the
+    :class:`~app.onsets.OnsetDetector`, ``detector`` its keywords) or ``"beats"`` (the causal
+    :class:`~app.beats.LiveBeatTracker`); the stream's block is one hop of either.
     Raises :class:`AudioInputError` when there is no such input device; ``start()`` raises it
     when the device cannot be opened.  Onsets flow once the stamps have settled
     (:meth:`wait_ready`; about 1.5 to 3 s after ``start()`` on PulseAudio, at once on plain ALSA).
@@ -281,7 +282,8 @@ class MicrophoneSource:
     #: Deliver onsets after this long even if the stamps never settle (see :class:`SampleClock`).
     SETTLE_MAX_S = 3.0
 
-    def __init__(self, device=None, sample_rate=None, hop: int = 128, frame: int = 512, **detector):
+    def __init__(self, device=None, sample_rate=None, *, events: str = "onsets", **detector):
+        self.events = _events_choice(events)
         try:
             sd = _sounddevice()
         except AudioUnavailable as e:
@@ -306,11 +308,16 @@ class MicrophoneSource:
         self.device_name = str(info["name"])
         self._max_channels = int(info["max_input_channels"])
         self.sample_rate = float(sample_rate or info["default_samplerate"])
-        self.detector = SpectralFluxDetector(self.sample_rate, hop=hop, frame=frame, **detector)
-        self.name = f"mic ({self.device_name}, device {self.device})"
+        if self.events == "beats":
+            from app.beats import LiveBeatTracker
+
+            self.detector = LiveBeatTracker(self.sample_rate)
+        else:
+            self.detector = OnsetDetector(self.sample_rate, **detector)
+        self.name = f"mic ({self.device_name}, device {self.device})" + (" (beats)" if self.events == "beats" else "")
         # What the session waits for: the device's buffering, one block, the detector's wait,
         # and a few milliseconds for the worker thread to wake.
-        self.latency_s = float(info["default_low_input_latency"]) + hop / self.sample_rate \
+        self.latency_s = float(info["default_low_input_latency"]) + self.detector.hop / self.sample_rate \
             + self.detector.latency_s + 0.005
         self._stream = None
         self._thread = None
@@ -460,16 +467,24 @@ class MicrophoneSource:
             self.processed_until_s = clock.time_of(n / sr) + shift
 
 
-class FileSource:
-    """Onsets of an audio file, detected by the same streaming detector as the microphone.
+def _events_choice(events: str) -> str:
+    if events not in EVENT_CHOICES:
+        raise AudioError(f"events must be one of {', '.join(EVENT_CHOICES)}, got {events!r}")
+    return events
 
-    ``offline(d)`` runs the detector over the file's blocks.  Live, the file plays in real
+
+class FileSource:
+    """Onsets or beats of an audio file.
+
+    ``events="onsets"``: the onsets, found by the same streaming detector as the microphone's
+    (``offline(d)`` runs it over the file's blocks); ``"beats"``: the beats, from the
+    whole-file tracker :func:`app.beats.track_beats` (the file is known ahead).  Live, the file plays in real
     time, audibly on the default output when there is one (``play=True``), else silently by
     the clock (``audio_status`` says which); ``poll()`` returns the onsets whose time has come,
     at ``play_start_s + file time``.  Silent, ``play_start_s`` is the session time of
     ``start()``; audible, it is when the file's first sample reaches the speaker: the output
     plays silence until its timing has settled (:class:`OutputClock`), so no onset is late.
-    ``detector``: keywords of :class:`~app.onsets.SpectralFluxDetector`.
+    ``detector``: keywords of :class:`~app.onsets.OnsetDetector`.
     """
 
     period_hint_s = None
@@ -478,8 +493,10 @@ class FileSource:
     OUTPUT_TIMEOUT_S = 5.0
     OUTPUT_BLOCK = 512
 
-    def __init__(self, path, play: bool = True, *, device=None, block: int = 4096, **detector):
+    def __init__(self, path, play: bool = True, *, device=None, block: int = 4096, events: str = "onsets",
+                 **detector):
         self.path = Path(path)
+        self.events = _events_choice(events)
         try:
             import soundfile
         except (ImportError, OSError):
@@ -493,6 +510,10 @@ class FileSource:
                                  f"supported formats: {FILE_FORMATS}") from None
         if data.shape[0] == 0:
             raise AudioFileError(f"{self.path}: the file has no samples; supported formats: {FILE_FORMATS}")
+        if not np.all(np.isfinite(data)):
+            bad = int(np.count_nonzero(~np.isfinite(data)))
+            raise AudioFileError(f"{self.path}: {bad} samples are NaN or infinite (a float file written "
+                                 f"from a broken computation?); the file cannot be used")
         self.sample_rate = float(sr)
         self.data = data  # (n, channels), for playback
         self.duration_s = data.shape[0] / self.sample_rate
@@ -500,8 +521,8 @@ class FileSource:
         self.device = device
         self._block = int(block)
         self._detector_kw = detector
-        self.detector = SpectralFluxDetector(self.sample_rate, **detector)
-        self.name = f"file {self.path.name}"
+        self.detector = OnsetDetector(self.sample_rate, **detector)
+        self.name = f"file {self.path.name}" + (" (beats)" if self.events == "beats" else "")
         self._onsets: np.ndarray | None = None
         self._lock = threading.Lock()
         self._stream = None
@@ -516,15 +537,20 @@ class FileSource:
         return self._clock.glitches if self._clock is not None else 0
 
     def onsets(self) -> np.ndarray:
-        """All onsets of the file (s from its start), shape (n,): the detector fed block by block."""
+        """All events of the file (s from its start), shape (n,): the onsets (the detector fed
+        block by block) or the beats."""
+        if self._onsets is None and self.events == "beats":
+            from app.beats import track_beats
+
+            self._onsets = track_beats(self.data, self.sample_rate)
         if self._onsets is None:
             mono = self.data.mean(axis=1)
-            det = SpectralFluxDetector(self.sample_rate, **self._detector_kw)
+            det = OnsetDetector(self.sample_rate, **self._detector_kw)
             out = []
             for i in range(0, mono.size, self._block):
                 out += det.process(mono[i:i + self._block])
-            out += det.process(np.zeros(det.frame))  # flush the look-ahead at the end
-            self._onsets = np.asarray([t for t in out if t < self.duration_s], dtype=np.float64)
+            out += det.flush(self.duration_s)  # the look-ahead at the end
+            self._onsets = np.asarray(out, dtype=np.float64)
         return self._onsets
 
     def offline(self, duration_s: float) -> np.ndarray:

@@ -143,10 +143,14 @@ class LiveBeatTracker:
     """Causal beats, block by block: aubio's ``tempo`` (see the module docstring).
 
     ``process(block)`` takes samples of any block size, shape (n,) or (n, channels), and
-    returns the beat times (s from the first sample fed) declared with them.
+    returns the beat times (s from the first sample fed) declared with them.  aubio keeps
+    predicting beats through steady noise; a beat is passed on only within ``gate_s`` of an
+    onset (:class:`app.onsets.OnsetDetector` runs beside it), so silence, noise and held
+    tones give none.
     """
 
-    def __init__(self, sample_rate: float, *, buf_s: float = 1024 / 44100, hop_s: float = HOP_S):
+    def __init__(self, sample_rate: float, *, buf_s: float = 1024 / 44100, hop_s: float = HOP_S,
+                 gate_s: float = 2.0):
         try:
             import aubio
         except ImportError:
@@ -157,7 +161,11 @@ class LiveBeatTracker:
         self.sample_rate = sr
         self.hop = max(16, int(round(hop_s * sr)))
         self.buf = max(2 * self.hop, int(round(buf_s * sr)))
+        self.gate_s = float(gate_s)
         self._aubio = aubio
+        from .onsets import OnsetDetector
+
+        self._onsets = OnsetDetector(sr)
         self.reset()
 
     @property
@@ -169,7 +177,8 @@ class LiveBeatTracker:
     def reset(self) -> None:
         self._tempo = self._aubio.tempo("default", self.buf, self.hop, int(round(self.sample_rate)))
         self._pending = np.zeros(0, dtype=np.float32)
-        self._n = 0  # samples handed to aubio
+        self._onsets.reset()
+        self._last_onset = -math.inf
 
     def process(self, block) -> list[float]:
         x = _mono(block).astype(np.float32)
@@ -178,9 +187,15 @@ class LiveBeatTracker:
         h = self.hop
         i = 0
         while i + h <= data.size:
-            if self._tempo(data[i:i + h])[0]:
-                out.append(float(self._tempo.get_last_s()))
+            hop = data[i:i + h]
+            found = self._onsets.process(hop)
+            if found:
+                self._last_onset = found[-1]
+            if self._tempo(hop)[0]:
+                t = float(self._tempo.get_last_s())
+                # The onset detector declares up to its latency later: compare with its horizon.
+                if t - self._last_onset <= self.gate_s + self._onsets.latency_s:
+                    out.append(t)
             i += h
-            self._n += h
         self._pending = data[i:]
         return out

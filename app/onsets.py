@@ -1,29 +1,30 @@
-"""Onsets from sound: the :class:`OnsetSource` protocol and a streaming spectral-flux detector.
+"""Onsets from sound: the :class:`OnsetSource` protocol and the streaming onset detector.
 
-Every source of rhythm the app knows (taps, a metronome, a microphone, an audio file) hands the
-real-time loop onset times in seconds on ONE session clock: ``time.perf_counter()`` minus the
-session's ``t0``.  The protocol below is that contract; the implementations live in
-``app.metronome``, ``app.audio`` and ``app.keyboard``.
+Every source of rhythm the app knows (taps, a metronome, a microphone, an audio file, MIDI)
+hands the real-time loop onset times in seconds on ONE session clock: ``time.perf_counter()``
+minus the session's ``t0``.  The protocol below is that contract; the implementations live in
+``app.metronome``, ``app.audio``, ``app.midi`` and ``app.keyboard``.
 
-The detector is log-magnitude spectral flux (Dixon 2006, "Onset detection revisited"; Böck,
-Krebs & Schedl 2012, "Evaluating the online capabilities of onset detection methods"):
+The detector (:class:`OnsetDetector`) is aubio's high-frequency-content onset function and
+peak picker (Masri 1996; Brossier 2006), through the ``aubio-ledfx`` wheels, chosen by
+``benchmarks/onsets.py``: on General-MIDI renderings of drums, bass, piano, soft legato piano,
+a 3:2 polyrhythm and a pop groove it scores onset F >= 0.96 on every file (mir_eval, 50 ms),
+where corob's first spectral-flux detector (``benchmarks/spectral_flux_v0.py``) scored
+0.37-0.99 and flooded on steady tones (55 onsets in 3 s of a 440 Hz sine).  Around aubio:
 
-    X_k = rfft(hann * x[e_k - frame : e_k]) / (sum(hann) / 2),   e_k = frame + k * hop
-    Y_k = log(1 + gamma |X_k|)
-    SF_k = mean over bins of max(0, Y_k - Y_{k-1}),   k >= 1 (frame 0 is the reference)
-
-A hop k is an onset when SF_k exceeds ``delta + ratio * median(SF over the past median_s)``,
-is the largest value from ``pre_max_s`` before it to ``post_max`` hops after it, and lies at
-least ``refractory_s`` after the previous onset.  The onset time is then refined below the
-hop: within frame k, the sample that splits the signal into the largest energy ratio
-(after / before, over windows of about 0.4 ms).  On clicks that lands within a
-fraction of a millisecond of the true start.
-
-Why not a library: aubio's last release is from 2019, it builds only from source and is
-reported broken on newer Pythons; librosa is heavy (numba, scikit-learn, audioread) and its
-``onset_detect`` works on whole signals, not blocks as they arrive; madmom's last PyPI release
-is from 2018.  The detector here is ~200 lines of NumPy, streams any block size, and gives exactly
-the same onsets offline (:func:`detect_onsets`) as live.
+* analysis sizes scale with the sample rate: hop = the power of two nearest below 6 ms, frame
+  = 4 hops (256 and 1024 samples at 44.1 and 48 kHz), and the reported onset is aubio's peak
+  moved back by 4 hops, so an onset is declared at most 5 hops (29 ms at 44.1 kHz) after
+  its time (:attr:`OnsetDetector.latency_s`);
+* aubio's own silence gate looks at the newest hop when a peak is confirmed, which drops every
+  short click followed by digital silence; it is replaced by a gate on the peak level of the
+  last 2 frames (``silence_db``), and aubio is fed the signal plus a constant 1e-6 so its
+  gate never fires;
+* the stream's start: what came before it is taken as silence (aubio is first fed a pre-roll
+  of it), so a file that begins with a drum hit has an onset at 0 s, one that begins with a
+  held tone exactly one, at 0 s, and onsets in the first tens of ms count like any others;
+* blocks of any size are cut into hops, so a file fed at once (:func:`detect_onsets`) and
+  the same samples fed live give identical onsets.
 """
 
 from __future__ import annotations
@@ -34,12 +35,14 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from corob.errors import UserError
-from numpy.lib.stride_tricks import sliding_window_view
 
-__all__ = ["OnsetSource", "SpectralFluxDetector", "detect_onsets", "INPUT_CHOICES"]
+__all__ = ["OnsetSource", "OnsetDetector", "detect_onsets", "INPUT_CHOICES", "EVENT_CHOICES"]
 
 #: The ``--input`` forms, for error messages that point at the alternatives.
-INPUT_CHOICES = "keyboard, mic[:DEVICE], FILE (.wav/.flac/.ogg), metronome:BPM[:PATTERN]"
+INPUT_CHOICES = ("keyboard, mic[:DEVICE], FILE (.wav/.flac/.ogg), FILE.mid, midi[:PORT], "
+                 "metronome:BPM[:PATTERN]")
+#: What an audio input hands the robot (``--events``).
+EVENT_CHOICES = ("onsets", "beats")
 
 
 @runtime_checkable
@@ -76,72 +79,66 @@ def _positive(name, value, *, integer=False, allow_zero=False):
     return int(value) if integer else float(value)
 
 
-class SpectralFluxDetector:
+def _aubio():
+    try:
+        import aubio
+    except ImportError:
+        raise RuntimeError("onset detection needs aubio (pip install aubio-ledfx, part of corob[app])") from None
+    return aubio
+
+
+class OnsetDetector:
     """Streaming onset detector: feed blocks of any size, get onset times back.
 
-    ``sample_rate`` in Hz; ``hop`` and ``frame`` in samples (frame a multiple of hop);
-    ``gamma``: log compression of magnitudes normalised so a full-scale sine peaks at 1;
-    ``delta``: the threshold's floor, in mean log-flux per bin; ``ratio``: multiple of the
-    running median of the flux over the past ``median_s``; ``pre_max_s``: how far back a peak
-    must dominate; ``post_max``: look-ahead in hops; ``refractory_s``: the shortest interval
-    between two onsets; ``refine``: sub-hop refinement (off: the onset is the centre of frame
-    k's newest hop).
+    ``sample_rate`` in Hz; ``threshold``: aubio's peak-picking threshold (0.5: the
+    measured choice, see the module docstring); ``silence_db``: onsets where the signal's
+    peak over the last two frames is below this level (dBFS) are dropped;
+    ``min_interval_s``: the shortest interval between two onsets.
 
-    :meth:`process` returns onset times in seconds from the first sample fed.  Nothing before
-    the stream is assumed: the first frame is the flux's reference and the first ``median_s``
-    of flux trains the threshold, so no onset is declared in the first ``warmup_s``.
+    :meth:`process` returns onset times in seconds from the first sample fed.
     """
 
-    def __init__(self, sample_rate: float, hop: int = 128, frame: int = 512, *, gamma: float = 100.0,
-                 delta: float = 1e-4, ratio: float = 2.0, median_s: float = 0.1, pre_max_s: float = 0.01,
-                 post_max: int = 1, refractory_s: float = 0.05, refine: bool = True):
+    HOP_S = 0.006  # the hop: the power of two of samples nearest below this
+
+    def __init__(self, sample_rate: float, *, threshold: float = 0.5, silence_db: float = -70.0,
+                 min_interval_s: float = 0.05):
         self.sample_rate = _positive("sample_rate", sample_rate)
-        self.hop = _positive("hop", hop, integer=True)
-        self.frame = _positive("frame", frame, integer=True)
-        if self.frame % self.hop or self.frame < 2 * self.hop:
-            raise UserError(f"frame must be a multiple of hop and at least 2 hops, got frame={frame!r}, hop={hop!r}")
-        self.gamma = _positive("gamma", gamma)
-        self.delta = _positive("delta", delta)
-        self.ratio = _positive("ratio", ratio, allow_zero=True)
-        self.refractory_s = _positive("refractory_s", refractory_s, allow_zero=True)
-        self.post_max = _positive("post_max", post_max, integer=True)
-        self.refine = bool(refine)
-        hop_s = self.hop / self.sample_rate
-        self._n_median = max(1, int(round(_positive("median_s", median_s) / hop_s)))
-        self._n_pre = max(1, int(round(_positive("pre_max_s", pre_max_s) / hop_s)))
-        # The refinement searches the whole frame: with log compression the flux of a noise
-        # burst can peak three hops after it entered the frame, when spectral holes fill in.
-        self._search = self.frame
-        # The energy windows of the refinement (~0.4 ms); a split at the frame's end looks m
-        # samples ahead, which the peak picker's look-ahead hop must already hold.
-        self._m = min(max(8, int(round(4e-4 * self.sample_rate))), self.post_max * self.hop)
-        self._window = np.hanning(self.frame + 1)[:-1]  # periodic Hann: hops overlap-add flat
-        self._scale = 2.0 / self._window.sum()
+        self.threshold = _positive("threshold", threshold)
+        if not isinstance(silence_db, (int, float)) or isinstance(silence_db, bool) or not -200 <= silence_db <= 0:
+            raise UserError(f"silence_db must be a level in dBFS in [-200, 0], got {silence_db!r}")
+        self.silence_db = float(silence_db)
+        self.min_interval_s = _positive("min_interval_s", min_interval_s, allow_zero=True)
+        self.hop = 2 ** max(4, int(math.floor(math.log2(self.HOP_S * self.sample_rate))))
+        self.frame = 4 * self.hop
+        self._delay = 4 * self.hop
+        self._gate = 10.0 ** (self.silence_db / 20.0)
+        self._aubio_mod = _aubio()
         self.reset()
 
     @property
     def latency_s(self) -> float:
-        """The longest an onset can wait before it is declared: one frame (the onset may sit
-        anywhere in the frame whose flux peaks) plus the peak picker's look-ahead.  Typical
-        waits are one to three hops; the caller's block buffering comes on top."""
-        return (self._search + self.post_max * self.hop) / self.sample_rate
-
-    @property
-    def warmup_s(self) -> float:
-        """The start of a stream in which no onset can be declared (reference frame, threshold training)."""
-        return (self.frame + self._n_median * self.hop) / self.sample_rate
+        """The longest an onset can wait before it is declared: aubio's peak picker looks
+        ``delay`` (4 hops) ahead and the peak lies within the newest hop; the caller's block
+        buffering comes on top."""
+        return (self._delay + self.hop) / self.sample_rate
 
     def reset(self) -> None:
         """Forget all input: the next sample fed is time 0 again."""
-        self._n_hist = self._n_median + self.post_max + 1
-        self._buf = np.zeros(0)
-        self._buf_start = 0  # absolute sample index of _buf[0]
-        self._n_in = 0
-        self._next_end = self.frame  # end sample (exclusive) of the next frame to analyse
-        self._prev_logmag = None
-        self._flux = np.zeros(0)  # flux of the latest hops, oldest first
-        self._n_flux = 0  # flux values computed since the stream start
-        self._last_onset = -math.inf  # in samples
+        o = self._aubio_mod.onset("hfc", self.frame, self.hop, int(round(self.sample_rate)))
+        o.set_threshold(self.threshold)
+        o.set_silence(-200.0)  # never: the gate below replaces it
+        o.set_minioi_s(self.min_interval_s)
+        o.set_delay(self._delay)
+        self._onset = o
+        self._pending = np.zeros(0, dtype=np.float32)
+        self._recent = np.zeros(2 * self.frame, dtype=np.float32)  # the last samples, for the gate
+        # aubio treats its first frames apart (an onset at 0 whenever they are not silent, then
+        # none for min_interval_s): a pre-roll of silence takes it past them, so the stream's
+        # first samples are peak-picked like any others (an onset in them counts).
+        n_pre = self._delay + self.frame + int(math.ceil(self.min_interval_s * self.sample_rate))
+        self._pre = self.hop * int(math.ceil(n_pre / self.hop))
+        self._n = -self._pre  # stream samples handed to aubio (negative: the pre-roll)
+        self.process(np.zeros(self._pre))
 
     def process(self, block) -> list[float]:
         """Feed samples, shape (n,) or (n, channels) (channels are averaged); return the onsets
@@ -153,94 +150,37 @@ class SpectralFluxDetector:
             raise UserError(f"block must have shape (n,) or (n, channels), got shape {np.shape(block)}")
         if not np.all(np.isfinite(x)):
             raise UserError("block contains NaN or infinite samples")
-        out: list[float] = []
-        # Bounded chunks keep the frame matrix small when a whole file is fed at once.
-        chunk = 256 * self.hop
-        for i in range(0, x.size, chunk):
-            out.extend(self._process(x[i:i + chunk]))
+        data = np.concatenate([self._pending, x.astype(np.float32)])
+        h, sr = self.hop, self.sample_rate
+        out = []
+        i = 0
+        # aubio's gate never fires on a constant floor far below any sound (-120 dBFS).
+        while i + h <= data.size:
+            hop = data[i:i + h]
+            self._recent = np.concatenate([self._recent[h:], hop])
+            if self._onset(hop + np.float32(1e-6))[0]:
+                t = (self._onset.get_last() - self._pre) / sr
+                if np.abs(self._recent).max() >= self._gate:
+                    out.append(max(0.0, t))  # a sound from the first sample: aubio's peak can fall a hop early
+            i += h
+            self._n += h
+        self._pending = data[i:]
         return out
 
-    def _process(self, x: np.ndarray) -> list[float]:
-        self._buf = np.concatenate([self._buf, x])
-        self._n_in += x.size
-        onsets: list[float] = []
-        if self._n_in >= self._next_end:
-            n_frames = (self._n_in - self._next_end) // self.hop + 1
-            first = self._next_end - self.frame - self._buf_start
-            frames = sliding_window_view(self._buf[first:first + (n_frames - 1) * self.hop + self.frame],
-                                         self.frame)[::self.hop] if n_frames > 1 else \
-                self._buf[first:first + self.frame][None, :]
-            logmag = np.log1p(self.gamma * self._scale * np.abs(np.fft.rfft(frames * self._window, axis=1)))
-            if self._prev_logmag is None:
-                # The first full frame is only the reference: what came before the stream is
-                # unknown, and padding it with silence would make every stream start an onset.
-                self._prev_logmag, logmag = logmag[0], logmag[1:]
-            if logmag.shape[0]:
-                ref = np.vstack([self._prev_logmag, logmag[:-1]])
-                flux = np.maximum(logmag - ref, 0.0).mean(axis=1)
-                self._prev_logmag = logmag[-1]
-                onsets = self._pick(flux)
-            self._next_end += n_frames * self.hop
-        keep = self.frame + self._search + self._m + (self.post_max + 1) * self.hop
-        if self._buf.size > keep:
-            self._buf_start += self._buf.size - keep
-            self._buf = self._buf[-keep:]
-        return onsets
-
-    def _pick(self, new_flux: np.ndarray) -> list[float]:
-        """Peak-pick the hops that the new flux values complete (candidates ``post_max`` back).
-
-        Flux value i (counted from the stream start) belongs to the frame ending at sample
-        ``frame + (i + 1) hop``; the first ``median_s`` of flux only trains the threshold.
-        """
-        n_old = self._flux.size
-        f = np.concatenate([self._flux, new_flux])
-        i0 = self._n_flux - n_old  # stream index of f[0]
-        self._n_flux += new_flux.size
-        self._flux = f[-(self._n_hist + self._n_pre):]
-        n_med, n_pre, post = self._n_median, self._n_pre, self.post_max
-        c = np.arange(max(n_med, n_pre, n_old - post), f.size - post)
-        if c.size == 0:
-            return []
-        if c.size > 4:
-            thr = self.delta + self.ratio * np.median(sliding_window_view(f, n_med)[c - n_med], axis=1)
-            before = sliding_window_view(f, n_pre).max(axis=1)[c - n_pre]
-            after = sliding_window_view(f, post).max(axis=1)[c + 1]
-            fc = f[c]
-            hits = c[(fc > thr) & (fc > before) & (fc >= after)]
-        else:  # the live case, a hop or two per call: slices cost less than window views
-            hits = [k for k in c if f[k] > self.delta + self.ratio * np.median(f[k - n_med:k])
-                    and f[k] > f[k - n_pre:k].max() and f[k] >= f[k + 1:k + 1 + post].max()]
-        onsets = []
-        for k in hits:
-            end = self.frame + (i0 + int(k) + 1) * self.hop
-            at = self._refine(end) if self.refine else end - self.hop / 2
-            if at - self._last_onset >= self.refractory_s * self.sample_rate:
-                self._last_onset = at
-                onsets.append(at / self.sample_rate)
-        return onsets
-
-    def _refine(self, end: int) -> float:
-        """The sample in [end - frame, end) with the largest after/before energy ratio."""
-        m, s = self._m, self._search
-        i0 = end - s - m - self._buf_start
-        seg = self._buf[i0:end + m - self._buf_start]
-        e = np.concatenate([[0.0], np.cumsum(seg * seg)])
-        win = e[m:] - e[:-m]  # win[j] = energy of seg[j : j + m]
-        before, after = win[:s], win[m:m + s]  # split at seg index m + j, for j in [0, s)
-        # A floor relative to the louder side keeps digital silence from making ratios of zeros.
-        floor = 1e-12 + 1e-6 * after.max()
-        j = int(np.argmax((after + floor) / (before + floor)))
-        return float(end - s + j)
+    def flush(self, duration_s: float) -> list[float]:
+        """The onsets still held by the look-ahead at the end of a stream of ``duration_s``:
+        silence is fed to release them, and those in the stream's last frame are dropped, since
+        the cut to silence is itself a transient (a held tone would end in an onset)."""
+        out = self.process(np.zeros(self._delay + 2 * self.hop - self._pending.size))
+        return [t for t in out if t < duration_s - self.frame / self.sample_rate]
 
 
 def detect_onsets(signal, sample_rate: float, **kw) -> np.ndarray:
     """Onset times (s from the first sample), shape (n,), of a whole signal, shape (n,) or
-    (n, channels): the streaming detector (:class:`SpectralFluxDetector`, same keywords) fed
-    the signal, then flushed with one frame of silence so onsets near the end are declared."""
-    det = SpectralFluxDetector(sample_rate, **kw)
+    (n, channels): the streaming detector (:class:`OnsetDetector`, same keywords) fed the
+    signal, then flushed (:meth:`OnsetDetector.flush`)."""
+    det = OnsetDetector(sample_rate, **kw)
     x = np.asarray(signal, dtype=np.float64)
-    out = det.process(x)
-    out += det.process(np.zeros(det.frame))
     n = x.shape[0] if x.ndim else 0
-    return np.asarray([t for t in out if t < n / det.sample_rate], dtype=np.float64)
+    out = det.process(x)
+    return np.asarray(out + det.flush(n / det.sample_rate), dtype=np.float64)
