@@ -260,6 +260,8 @@ class Metronome:
     """
 
     latency_s = 0.0
+    #: The metronome makes no sound of its own in a session: the session's sound clicks its beats.
+    needs_clicks = True
     #: Give up on a silent output after this long and keep time by the clock instead.
     OUTPUT_TIMEOUT_S = 5.0
     OUTPUT_BLOCK = 256

@@ -34,6 +34,13 @@ def add_parser(sub) -> None:
                    help="keyboard | mic[:DEVICE] | FILE | metronome[:BPM[:PATTERN]] (default: metronome); "
                         "keyboard and mic need real time: a window, or --headless --realtime")
     p.add_argument("--headless", action="store_true", help="no window, no sound: write the .rrd (auto without a display)")
+    p.add_argument("--sound", default=None, metavar="WHAT",
+                   help="both | beats | steps | off: the metronome's beats and the robot's footsteps (one pitch per "
+                        "leg) through the speaker, as the window shows them (default: both when an output exists)")
+    p.add_argument("--wav", default=None, metavar="FILE",
+                   help="write the session's sound (beat clicks and footsteps, sample-accurate to the simulated "
+                        "time) to this .wav file, also headless")
+    p.add_argument("--show-ui", action="store_true", help="open the window with MuJoCo's own panels (Tab toggles them)")
     p.add_argument("--realtime", action="store_true", help="with --headless: pace to the wall clock")
     p.add_argument("--duration", type=checks.DURATION_S, default=None, help="seconds (default: 20 headless, endless in a window)")
     p.add_argument("--rrd", default=None, help=f"record to this .rrd file (headless default: {DEFAULT_RRD})")
@@ -94,7 +101,8 @@ def _source(text: str, t0_s: float | None, seed: int, *, headless: bool):
             spec = parse_metronome(text)
         except ValueError as e:
             raise PlayError(str(e)) from None
-        return Metronome(spec, seed=seed, audible=not headless)
+        # The session's sound (app.sound) clicks the beats, on the window's delay.
+        return Metronome(spec, seed=seed, audible=False)
     from app.audio import AudioFileError, FileSource
 
     path = Path(text)
@@ -152,6 +160,24 @@ class _KeptStream:
         return list(self.keep(self.inner.until(t_end)))
 
 
+def _unwrapped(source):
+    return getattr(source, "source", source)
+
+
+def _check_wav(text):
+    """The ``--wav`` path, checked before anything runs (its folder exists, the name ends in .wav)."""
+    if text is None:
+        return None
+    path = Path(text)
+    if path.suffix.lower() != ".wav":
+        raise PlayError(f"--wav must name a .wav file, got {text!r}")
+    if not path.parent.is_dir():
+        raise PlayError(f"--wav {text!r}: the folder {str(path.parent)!r} does not exist")
+    if path.is_dir():
+        raise PlayError(f"--wav {text!r} is a folder; give a file name ending in .wav")
+    return path
+
+
 def run(args) -> int:
     from corob import units
     from corob.body import Body
@@ -168,6 +194,13 @@ def run(args) -> int:
         headless = True
     if args.realtime and not headless:
         raise PlayError("--realtime is for --headless runs; the window always runs in real time")
+    from corob.sonify import SoundSet, parse_sound_set
+
+    try:
+        sounds = parse_sound_set(args.sound) if args.sound is not None else SoundSet.BOTH
+    except ValueError as e:
+        raise PlayError(str(e)) from None
+    wav = _check_wav(args.wav)
     rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn else None)
     if rrd is not None:
         from app.rerun_log import check_rrd
@@ -199,8 +232,15 @@ def run(args) -> int:
     controls = Controls(i_dc=args.i_dc, theta_c=args.theta_c)
     viewer = None
     terminal = None
+    speaker = None
+    if not headless and sounds is not SoundSet.OFF:
+        from app.sound import SoundOut
+
+        speaker = SoundOut(sounds)
     session = Session(robot, source, sinks=sinks, realtime=True if not headless else args.realtime,
-                      duration_s=duration, controls=controls, seed=args.seed)
+                      duration_s=duration, controls=controls, seed=args.seed, sound=speaker,
+                      beat_sound=bool(getattr(_unwrapped(source), "needs_clicks", False)),
+                      record_sound=wav is not None)
     tap = getattr(source, "tap", None)
     cycle = {"i": 0}
 
@@ -218,14 +258,14 @@ def run(args) -> int:
 
     if not headless:
         try:
-            viewer = Viewer(body, on_tap=tap, on_key=on_key,
+            viewer = Viewer(body, on_tap=tap, on_key=on_key, show_ui=args.show_ui,
                             title_lines=[f"corob: {name} ({body_name})", f"input: {source.name}"])
         except RuntimeError:
             if logger is not None:
                 logger.discard()  # nothing was recorded: the user's file stays as it was
             raise
-        sinks.append(viewer)
-        session.lock = viewer.lock
+        # The session copied its sinks when it was made: the window joins the session's own list.
+        session.sinks.append(viewer)
         session.stop_when = lambda: not viewer.running
     elif args.realtime and args.input == "keyboard":
         from app.keyboard import KeyboardInputError, TerminalTaps
@@ -248,6 +288,17 @@ def run(args) -> int:
             logger.close()
         if viewer is not None:
             viewer.close()
+        if wav is not None:
+            from corob.sonify import mix, write_wav
+
+            t_end = session.frame * units.DECISION_S
+            write_wav(wav, mix(session.sound_events, t_end + 0.1, sounds=sounds if sounds is not SoundSet.OFF else SoundSet.BOTH))
+            print(f"corob play: wrote {wav} ({t_end:.1f} s: {sum(1 for _, k in session.sound_events if k < 0)} "
+                  f"beats, {sum(1 for _, k in session.sound_events if k >= 0)} footsteps)", file=sys.stderr)
+    if speaker is not None:
+        print(f"corob play: sound {speaker.status}; {speaker.played} sounds, {speaker.late} late", file=sys.stderr)
+    elif viewer is None and args.sound not in (None, "off"):
+        print("corob play: headless runs make no sound; --wav FILE records it", file=sys.stderr)
     ct = sorted(session.compute_times)
     if ct:
         import numpy as np

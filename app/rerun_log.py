@@ -9,7 +9,8 @@ Entity paths (timeline ``sim_time``, seconds of session time; ``frame``, the dec
 * ``neurons/cpg`` (12 series ``<limb>_<A|B|IN>``) at every CPG step (8.33 ms), and
   ``neurons/filter`` (6 series) per decision: neuron states u.
 * ``stimulus/impulse`` (0/1) and ``stimulus/filtered`` (I_f), at every CPG step.
-* ``contacts`` (4 series, 0/1) per decision.
+* ``contacts`` (4 series, 0/1) per decision; ``footsteps``: one point per foot touchdown at the
+  physics step it landed, valued by its leg (0..3, CPG order).
 
 Multi-series entities are one ``Scalars`` batch a row: a frame is a handful of log calls, not
 dozens, which keeps logging inside the real-time budget.
@@ -152,6 +153,7 @@ class RerunLogger:
             rec.log(series, rr.SeriesLines(names=names), static=True)
         rec.log("stimulus/impulse", rr.SeriesPoints(names="impulse", markers="circle"), static=True)
         rec.log("stimulus/filtered", rr.SeriesLines(names="I_f"), static=True)
+        rec.log("footsteps", rr.SeriesPoints(names="leg (0 LH, 1 RH, 2 LF, 3 RF)", markers="diamond"), static=True)
 
     # -- per decision ---------------------------------------------------------------------
     def frame(self, rec_, scores: dict, body) -> None:
@@ -183,6 +185,12 @@ class RerunLogger:
                          columns=rr.Scalars.columns(scalars=u.ravel()).partition([12] * spd))
         rec.send_columns("stimulus/impulse", indexes=[times], columns=rr.Scalars.columns(scalars=rec_.stim))
         rec.send_columns("stimulus/filtered", indexes=[times], columns=rr.Scalars.columns(scalars=rec_.lowpass))
+        if rec_.touchdowns:
+            # At the physics step each foot landed (5 ms), valued by its leg 0..3 (CPG order).
+            t_td = np.array([t for t, _ in rec_.touchdowns])
+            legs = np.array([float(g) for _, g in rec_.touchdowns])
+            rec.send_columns("footsteps", indexes=[rr.TimeColumn("sim_time", duration=t_td)],
+                             columns=rr.Scalars.columns(scalars=legs))
 
     def event(self, text: str, level: str = "INFO") -> None:
         self.rec.log("log", self.rr.TextLog(text, level=level))

@@ -60,6 +60,8 @@ except (AttributeError, OSError, RuntimeError) as _e:
 
 __all__ = [
     "PAPER_THETA_C",
+    "StepRecorder",
+    "touchdowns",
     "LIMBS",
     "Morphology",
     "MORPHOLOGIES",
@@ -670,6 +672,45 @@ class Body:
     def check_stable(self) -> str | None:
         """Alias of :meth:`instability`: None when stable, else the reason."""
         return self.instability()
+
+
+class StepRecorder:
+    """An observer for ``Robot.frame(observer=..., observe_every=1)``: the state after every
+    physics step of one decision, for a window that plays the decision back smoothly and for
+    footsteps placed to the physics step (5 ms), not to the decision (0.1 s).
+
+    After a decision: ``qpos`` (substeps, nq) and ``contacts`` (substeps, 4) bool, limbs in
+    CPG order; ``n`` steps recorded.  :meth:`clear` before each decision.
+    """
+
+    def __init__(self, body: "Body"):
+        self.qpos = np.zeros((body.substeps, body.model.nq))
+        self.contacts = np.zeros((body.substeps, 4), dtype=bool)
+        self.n = 0
+
+    def clear(self) -> None:
+        self.n = 0
+
+    def __call__(self, body: "Body", frame: int) -> None:
+        i = self.n
+        if i < self.qpos.shape[0]:
+            self.qpos[i] = body.data.qpos
+            self.contacts[i] = body.foot_contacts()
+            self.n = i + 1
+
+
+def touchdowns(contacts: np.ndarray, before: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Foot touchdowns in a run of contact samples: the samples where a foot that was in the
+    air touches the floor.
+
+    ``contacts`` (n, 4) bool, one row per physics step; ``before`` (4,) bool, the contacts just
+    before the first row.  Returns ``(step, leg)``, int arrays in time order (leg order within
+    a step), ``step`` indexing the rows of ``contacts``.
+    """
+    c = np.asarray(contacts, dtype=bool)
+    prev = np.vstack([np.asarray(before, dtype=bool)[None, :], c[:-1]])
+    step, leg = np.nonzero(c & ~prev)
+    return step, leg
 
 
 # --------------------------------------------------------------------------------------

@@ -155,6 +155,7 @@ def _genomes(args):
             raise UsageError("give either --preset or --genome/--filter, not both")
         p = presets.load(args.preset)
         _resolve_body(args, p)
+        args.play_adaptive = p.adaptive  # the preset is run as it is played (corob.adaptive)
         return p.cpg, p.filter
     _resolve_body(args, None)
     if args.genome is None:
@@ -201,7 +202,8 @@ def _cmd_evaluate(args) -> int:
         if t0 <= 0:
             raise UsageError("this CPG has no natural period on this body, so a stimulus period cannot be set")
         fr = evaluate_filter(cpg, filt, body, t0_s=t0, ratios=ratios, seed=args.seed,
-                             repeats=args.filter_repeats, jitter=args.jitter)
+                             repeats=args.filter_repeats, jitter=args.jitter,
+                             adaptive=getattr(args, "play_adaptive", None))
         out["filter"] = {"genome": str(filt), "t0_s": t0, "sigma0": fr.sigma0, "ratios": list(fr.ratios),
                          "H": list(fr.height), "T_out_s": list(fr.t_out_s), "Q": list(fr.q), "HQ": list(fr.hq),
                          "free_swing": free, "swing_ratio": [analysis.swing_ratio(w, free) for w in fr.swing]}
@@ -221,6 +223,42 @@ def _cmd_evaluate(args) -> int:
         print(f"filter: T0 {fo['t0_s']:.4f} s, sigma0 {fo['sigma0']:.3f}")
         for r, h, t, q, w in zip(fo["ratios"], fo["H"], fo["T_out_s"], fo["Q"], fo["swing_ratio"]):
             print(f"  ratio {r:6.3f}: H {h:6.3f}   T_out {t:.4f} s   Q {q:.3f}   swing {w:5.2f} of the free gait's")
+    return 0
+
+
+def _cmd_tempo_map(args) -> int:
+    from corob import presets, tempo
+    from corob.adaptive import AdaptiveTimeScale
+
+    p = presets.load(args.preset)
+    try:
+        lo, hi, n = tempo.parse_ratio_range(args.ratios)
+        blo, bhi, bstep = tempo.parse_bpm_range(args.bpm)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    mode = {"preset": "preset", "off": None, "on": p.adaptive or AdaptiveTimeScale()}[args.adaptive]
+    tempos = tempo.ratio_tempos(p.t0_s, lo, hi, n) + tempo.bpm_tempos(blo, bhi, bstep)
+    tm = tempo.preset_tempo_map(p, tempos=tempos, seed=args.seed, repeats=args.repeats, adaptive=mode)
+    if args.plot:
+        tempo.plot_tempo_map(tm, args.plot)
+    if args.json:
+        print(json.dumps(tm.as_dict()))
+        return 0
+    how = "filter alone" if tm.adaptive is None else "filter and adaptive time scale"
+    print(f"{p.name} ({p.body}, T0 {tm.t0_s:.3f} s), {how}; median of {tm.repeats} runs per tempo, seed {tm.seed}")
+    print(f"  {'tempo':>11} {'period s':>8} {'locked':>6} {'n:m':>5} {'Q':>6} {'swing':>6} {'H':>5} {'beats to lock':>13}")
+    for pt in tm.points:
+        lab = f"{pt.value:6.3f} x T0" if pt.range == "ratio" else f"{pt.value:7.1f} BPM"
+        lb = "-" if pt.lock_beats is None else f"{pt.lock_beats:.1f}"
+        print(f"  {lab:>11} {pt.period_s:8.3f} {'yes' if pt.locked else 'no':>6} {pt.nm:>5} {pt.q:6.3f} "
+              f"{pt.swing_ratio:6.2f} {pt.height:5.2f} {lb:>13}")
+    for rng, what in (("ratio", f"{n} ratios {lo:g}-{hi:g} x T0"), ("bpm", f"{blo:g}-{bhi:g} BPM")):
+        cov, mlb = tm.coverage(rng), tm.median_lock_beats(rng)
+        if cov is not None:
+            print(f"coverage {what}: {cov:.0%} locked, median lock "
+                  f"{'-' if mlb is None else f'{mlb:.1f}'} beats")
+    if args.plot:
+        print(f"wrote {args.plot}")
     return 0
 
 
@@ -478,6 +516,20 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     e.add_argument("--jitter", type=checks.JITTER, default=0.0, help="stimulus jitter, fraction of the period")
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=_cmd_evaluate)
+
+    tm = sub.add_parser("tempo-map", help="at which tempos a preset falls into step: locked, n:m, Q, beats to lock")
+    tm.add_argument("--preset", required=True, help="the preset (played as it records: filter, adaptive mode)")
+    tm.add_argument("--ratios", default="0.5:2.0:19", metavar="LOW:HIGH:COUNT",
+                    help="log-spaced stimulus / natural period ratios (default 0.5:2.0:19)")
+    tm.add_argument("--bpm", default="60:200:10", metavar="LOW:HIGH:STEP",
+                    help="beats per minute, LOW to HIGH in STEPs (default 60:200:10, 15 tempos)")
+    tm.add_argument("--repeats", type=int, default=3, help="runs per tempo (seeds seed + 3i; median)")
+    tm.add_argument("--seed", type=int, default=111)
+    tm.add_argument("--adaptive", choices=("preset", "off", "on"), default="preset",
+                    help="the adaptive time scale: as the preset plays (default), off (filter alone), on")
+    tm.add_argument("--plot", default=None, metavar="FILE.png", help="draw the map to a PNG")
+    tm.add_argument("--json", action="store_true")
+    tm.set_defaults(func=_cmd_tempo_map)
 
     r = sub.add_parser("render", help="a headless video (MP4/GIF) or PNG strip of the robot")
     genome_args(r)

@@ -41,6 +41,7 @@ __all__ = [
     "FilterRun",
     "FilterResult",
     "evaluate_filter",
+    "stimulated_run",
     "natural_period_s",
     "natural_gait",
     "sigma0",
@@ -139,11 +140,12 @@ class Rollout:
     frames: int
     height_norm_m: float
     unstable: str | None = None
+    time_scale: np.ndarray | None = None  #: (F,) the adaptive mode's c after each frame, None without it
 
 
 def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, stimulus=None,
             filter_seed: int | None = None, interp_chunks: int = 4, observer=None,
-            observe_every: int | None = None, detail: bool = False) -> Rollout:
+            observe_every: int | None = None, detail: bool = False, adaptive=None) -> Rollout:
     """Run the controller-body loop (:class:`corob.robot.Robot`) for ``schedule.frames`` decisions.
 
     ``genome``: CPG genome or alleles; ``filter``: filter genome, alleles or None; ``stimulus``:
@@ -153,9 +155,10 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
     ``observer(body, frame)``, if given, is called every ``observe_every`` physics steps
     (default: once per decision), e.g. to render a video.  ``detail`` also records joint
     angles and foot contacts every frame (the evaluation does not need them).  Stops early,
-    recording the reason, if the simulation goes unstable.
+    recording the reason, if the simulation goes unstable.  ``adaptive``: the adaptive time
+    scale of a preset's play mode (:class:`corob.adaptive.AdaptiveTimeScale`) or None.
     """
-    robot = Robot(genome, body, filter, interp_chunks)
+    robot = Robot(genome, body, filter, interp_chunks, adaptive=adaptive)
     frames = schedule.frames
     spd = units.STEPS_PER_DECISION
     n_steps = frames * spd
@@ -180,6 +183,7 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
     targets = np.zeros((frames, 3, 4))
     joints = np.zeros((frames, 3, 4))
     contacts = np.zeros((frames, 4), dtype=bool)
+    scale = np.ones(frames) if adaptive is not None else None
     unstable = None
     done = 0
     for j in range(frames):
@@ -191,6 +195,8 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
         tilt[j] = robot.frame(schedule.i_dc[j], schedule.theta_c[j], s, tr_u=rec_u[j], tr_out=rec_out[j],
                               observer=observer, observe_every=observe_every)
         targets[j] = robot.targets_rad
+        if scale is not None:
+            scale[j] = robot.time_scale
         if detail:
             joints[j] = body.joint_angles()
             contacts[j] = body.foot_contacts()
@@ -208,7 +214,8 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
     return Rollout(position=position[:done + 1], heading_rad=heading[:done + 1], height_m=height[:done],
                    tilt=tilt[:done], u=u_trace, filter_out=f_out, targets_rad=targets[:done],
                    joints_rad=joints[:done], contacts=contacts[:done], frames=done,
-                   height_norm_m=body.height_norm_m, unstable=unstable)
+                   height_norm_m=body.height_norm_m, unstable=unstable,
+                   time_scale=None if scale is None else scale[:done])
 
 
 # --------------------------------------------------------------------------------------
@@ -420,8 +427,31 @@ class FilterResult:
         return d
 
 
+def stimulated_run(genome, filter, body: Body, period_steps: int, ratio: float, t0_s: float, sigma0: float, *,
+                   seed: int, jitter: float = 0.0, frames: int = 400, skip_every: int = 4, adaptive=None):
+    """One stimulated run of the filter evaluation (MODEL 5): ``(FilterRun, Rollout, impulse train)``.
+
+    A ``frames``-decision run at I_DC 0.5, theta_C 0, impulses every ``period_steps`` CPG steps
+    with every ``skip_every``-th skipped; the CPG seeded with ``seed``, the filter with seed + 1,
+    the jitter with seed + 2.  ``adaptive``: the play mode's adaptive time scale
+    (:class:`corob.adaptive.AdaptiveTimeScale`) or None.  :func:`evaluate_filter` and the tempo
+    map (:mod:`corob.tempo`) both score runs here, so the same seeds give the same numbers.
+    """
+    sched = constant_schedule(0.5, 0.0, frames)
+    train = impulse_train(period_steps, frames * units.STEPS_PER_DECISION, skip_every=skip_every, jitter=jitter,
+                          seed=seed + 2)
+    r = rollout(genome, body, sched, seed=seed, filter=filter, stimulus=train, filter_seed=seed + 1,
+                adaptive=adaptive)
+    if r.unstable is not None:
+        return FilterRun(ratio, period_steps, 0.0, 0.0, 0.0, r.unstable), r, train
+    t_out, q, swing = analysis.stimulated_run_scores(r.u, period_steps, ratio, t0_s, sigma0)
+    run = FilterRun(ratio, period_steps, float(np.mean(r.height_m) / r.height_norm_m), t_out, q, swing=swing)
+    return run, r, train
+
+
 def evaluate_filter(genome, filter, body="normal", *, t0_s: float, ratios=FILTER_RATIOS, seed: int = 111,
-                    repeats: int = 1, jitter: float = 0.0, frames: int = 400, skip_every: int = 4) -> FilterResult:
+                    repeats: int = 1, jitter: float = 0.0, frames: int = 400, skip_every: int = 4,
+                    adaptive=None) -> FilterResult:
     """The filter evaluation of MODEL 5 with corob's Q (delivered period, true lags).
 
     For each ratio (ratio-major, ``repeats`` each; run i seeds the CPG with seed + 3i, the
@@ -429,6 +459,7 @@ def evaluate_filter(genome, filter, body="normal", *, t0_s: float, ratios=FILTER
     theta_C 0, impulses every round(ratio * T0) CPG steps with every 4th skipped.
     H = mean normalised height; T_out from the neurons with lags up to 2.25 x the stimulus
     period; Q = 1 / (1 + |round(r) - r| / 0.1 + sigma_0 / 0.1), r = 2 T_out / T_in.
+    ``adaptive``: the preset's adaptive time scale (:mod:`corob.adaptive`), None for a fixed CPG.
     """
     t0_s = checks.T0_S.check(t0_s, "t0_s")
     if isinstance(ratios, (str, bytes)) or not hasattr(ratios, "__iter__"):
@@ -441,21 +472,13 @@ def evaluate_filter(genome, filter, body="normal", *, t0_s: float, ratios=FILTER
     jitter = checks.JITTER.check(jitter, "jitter")
     b = body if isinstance(body, Body) else Body(body)
     s0 = sigma0(genome, filter, seed=seed)
-    sched = constant_schedule(0.5, 0.0, frames)
-    n_steps = frames * units.STEPS_PER_DECISION
     runs = []
     i = 0
     for ratio in ratios:
         p = stimulus_period_steps(ratio, t0_s)
         for _ in range(repeats):
-            train = impulse_train(p, n_steps, skip_every=skip_every, jitter=jitter, seed=seed + 3 * i + 2)
-            r = rollout(genome, b, sched, seed=seed + 3 * i, filter=filter, stimulus=train,
-                        filter_seed=seed + 3 * i + 1)
-            if r.unstable is not None:
-                runs.append(FilterRun(ratio, p, 0.0, 0.0, 0.0, r.unstable))
-            else:
-                t_out, q, swing = analysis.stimulated_run_scores(r.u, p, ratio, t0_s, s0)
-                runs.append(FilterRun(ratio, p, float(np.mean(r.height_m) / r.height_norm_m), t_out, q, swing=swing))
+            runs.append(stimulated_run(genome, filter, b, p, ratio, t0_s, s0, seed=seed + 3 * i, jitter=jitter,
+                                       frames=frames, skip_every=skip_every, adaptive=adaptive)[0])
             i += 1
     med = lambda attr, k: float(np.median([getattr(x, attr) for x in runs[k * repeats:(k + 1) * repeats]]))  # noqa: E731
     n = len(ratios)
