@@ -270,7 +270,8 @@ class RunState:
                 "wall_s": self.wall_s, "unstable": self.unstable}
 
 
-def _write_atomic(path: Path, obj) -> None:
+def write_json_atomic(path: Path, obj) -> None:
+    """Write ``obj`` as JSON under a temporary name beside ``path``, then move it into place (never half a file)."""
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(obj))
     os.replace(tmp, path)
@@ -278,7 +279,7 @@ def _write_atomic(path: Path, obj) -> None:
 
 def save(state: RunState, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    _write_atomic(out / CHECKPOINT, state.to_json())
+    write_json_atomic(out / CHECKPOINT, state.to_json())
 
 
 def load_run(out) -> RunState:
@@ -391,7 +392,7 @@ def evolve(cfg: EvolutionConfig, out, *, workers: int | None = None, backend: st
     pop = _initial_population(cfg)  # reads the --init files: refused before the folder is touched
     with parallel.make_pool(workers, backend, address) as pool:
         out.mkdir(parents=True, exist_ok=True)
-        _write_atomic(out / CONFIG, cfg.to_json())
+        write_json_atomic(out / CONFIG, cfg.to_json())
         seeds = [eval_seed(cfg.seed, 0, i) for i in range(cfg.pop)]
         t = time.perf_counter()
         results = pool.evaluate(cfg, 0, pop, seeds)
@@ -417,7 +418,7 @@ def resume(out, *, workers: int | None = None, backend: str = "processes", addre
         state.config = replace(state.config, generations=generations)
     with parallel.make_pool(workers, backend, address) as pool:
         if generations is not None:  # written once everything it needs is known good
-            _write_atomic(out / CONFIG, state.config.to_json())
+            write_json_atomic(out / CONFIG, state.config.to_json())
         return _continue(state, out, pool, progress, stop_after)
 
 

@@ -20,7 +20,7 @@ import numpy as np
 from corob import analysis
 from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
 from corob.evolve import parallel
-from corob.evolve.engine import _write_atomic, load_run, measured_free_swing
+from corob.evolve.engine import write_json_atomic, load_run, measured_free_swing
 from corob.evolve.select import select_fm, unique_genomes
 
 __all__ = ["finalize", "screen_filters", "FINAL", "PICKS", "FILTER_RULE"]
@@ -32,11 +32,9 @@ FILTER_RULE = (f"highest mean Q with H >= {UPRIGHT_H} and swing ratio >= {MIN_SW
 
 def _reeval_cpg(task):
     from corob.evaluate import evaluate_cpg
-    from corob.evolve.engine import EvolutionConfig
 
-    cfg_json, alleles, seed, repeats = task
-    cfg = EvolutionConfig.from_json(cfg_json)
-    res = evaluate_cpg(alleles, parallel._body(cfg.body), seed=seed, repeats=repeats,
+    cfg, alleles, seed, repeats = task
+    res = evaluate_cpg(alleles, parallel.worker_body(cfg.body), seed=seed, repeats=repeats,
                        theta_c_amplitude=cfg.theta_c_amplitude)
     ev = res.median_evaluation
     return {"alleles": list(alleles), "fitness": list(res.fitness), "period_s": ev.period_s,
@@ -46,13 +44,11 @@ def _reeval_cpg(task):
 
 def _reeval_filter(task):
     from corob.evaluate import FILTER_RATIOS_FINAL, evaluate_filter
-    from corob.evolve.engine import EvolutionConfig
 
-    cfg_json, alleles, seed, repeats, free_swing = task
-    cfg = EvolutionConfig.from_json(cfg_json)
+    cfg, alleles, seed, repeats, free_swing = task
     # Isochronous beats (every 4th skipped), as presets record and `corob evaluate` re-measures them:
     # the pick is judged on the figures it will be shown with.
-    fr = evaluate_filter(cfg.cpg, alleles, parallel._body(cfg.body), t0_s=cfg.t0_s, ratios=FILTER_RATIOS_FINAL,
+    fr = evaluate_filter(cfg.cpg, alleles, parallel.worker_body(cfg.body), t0_s=cfg.t0_s, ratios=FILTER_RATIOS_FINAL,
                          seed=seed, repeats=repeats)
     return {"alleles": list(alleles), "ratios": list(fr.ratios), "H": list(fr.height), "T_out_s": list(fr.t_out_s),
             "Q": list(fr.q), "sigma0": fr.sigma0, "mean_q": float(np.mean(fr.q)),
@@ -103,7 +99,6 @@ def finalize(out, *, repeats: int | None = None, seed: int = 111, workers: int |
         else:
             order = sorted(range(len(genomes)), key=lambda i: -sum(fits[i]) / len(fits[i]))[:top]
         genomes = [genomes[i] for i in order]
-    cj = cfg.to_json()
     if repeats is None:
         repeats = 15 if cfg.stage == "cpg" else 5
     if cfg.stage == "cpg":
@@ -111,12 +106,12 @@ def finalize(out, *, repeats: int | None = None, seed: int = 111, workers: int |
     else:
         # The embodied free gait the swing under the beats is compared with.
         fn, extra = _reeval_filter, (measured_free_swing(cfg.cpg, cfg.body, None),)
-    tasks = [(cj, list(g), seed, repeats, *extra) for g in genomes]
+    tasks = [(cfg, list(g), seed, repeats, *extra) for g in genomes]
     with parallel.make_pool(workers, backend, address) as pool:
         rows = pool.map(fn, tasks)
     doc = {"stage": cfg.stage, "body": cfg.body, "seed": seed, "repeats": repeats, "generation": state.generation,
            "genomes": rows}
-    _write_atomic(out / FINAL, doc)
+    write_json_atomic(out / FINAL, doc)
     if cfg.stage == "cpg":
         picks = select_fm([r["alleles"] for r in rows], [r["fitness"] for r in rows])
         by_genome = {tuple(r["alleles"]): r for r in rows}
@@ -128,5 +123,5 @@ def finalize(out, *, repeats: int | None = None, seed: int = 111, workers: int |
         best = max(ok, key=lambda r: r["mean_q"]) if ok else None
         result = {"stage": "filter", "rule": FILTER_RULE, "free_swing": extra[0],
                   "picks": [] if best is None else [best]}
-    _write_atomic(out / PICKS, result)
+    write_json_atomic(out / PICKS, result)
     return result

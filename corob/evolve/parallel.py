@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from corob.errors import SetupError, UserError
 
-__all__ = ["EvalResult", "evaluate_one", "make_pool", "LocalPool"]
+__all__ = ["EvalResult", "evaluate_one", "worker_body", "make_pool", "LocalPool"]
 
 
 @dataclass(frozen=True)
@@ -24,7 +24,8 @@ class EvalResult:
 _BODIES: dict = {}  # per worker process: compiled bodies by morphology name
 
 
-def _body(name: str):
+def worker_body(name: str):
+    """This process's compiled :class:`~corob.body.Body` of a morphology, built on first use."""
     from corob.body import Body
 
     b = _BODIES.get(name)
@@ -34,13 +35,11 @@ def _body(name: str):
 
 
 def evaluate_one(task) -> EvalResult:
-    """Evaluate one individual: ``task = (config_json, generation, alleles, seed)``."""
+    """Evaluate one individual: ``task = (config, generation, alleles, seed)``, config an ``EvolutionConfig``."""
     from corob.evaluate import evaluate_cpg, evaluate_filter
-    from corob.evolve.engine import EvolutionConfig
 
-    cfg_json, gen, alleles, seed = task
-    cfg = EvolutionConfig.from_json(cfg_json)
-    body = _body(cfg.body)
+    cfg, gen, alleles, seed = task
+    body = worker_body(cfg.body)
     if cfg.stage == "cpg":
         res = evaluate_cpg(alleles, body, seed=seed, repeats=cfg.repeats, theta_c_amplitude=cfg.theta_c_amplitude)
         reasons = [e.unstable for e in res.evaluations if e.unstable]
@@ -84,8 +83,7 @@ class LocalPool:
             jitter = 0.0 if gen < cfg.noise_free_generations else cfg.jitter
             scores = filter_scores(cfg.cpg, genomes, t0_s=cfg.t0_s, ratios=cfg.ratios, seeds=seeds, jitter=jitter)
             return [EvalResult(s.objectives(cfg.free_swing)) for s in scores]
-        cj = cfg.to_json()
-        return self.map(evaluate_one, [(cj, gen, list(g), int(s)) for g, s in zip(genomes, seeds)])
+        return self.map(evaluate_one, [(cfg, gen, list(g), int(s)) for g, s in zip(genomes, seeds)])
 
     def map(self, fn, tasks: list) -> list:
         """``[fn(t) for t in tasks]``, in order, on this pool's workers (in this process for one)."""
