@@ -5,7 +5,7 @@ time constants, and the paper's filters fail at beats a little faster than the r
 rhythm (0.63-0.93 x T0 on every preset).  Adaptive-frequency oscillators (Righetti, Buchli and
 Ijspeert 2006) learn an input's frequency by letting the phase error drive the oscillator's
 own frequency, and keep it after the input stops.  corob does the same with one factor c on
-all of the CPG's time constants tau and T (MODEL 1.1): the CPG's Euler step becomes dt / c
+all of the CPG's time constants tau and T (docs/model.md §1.1): the CPG's Euler step becomes dt / c
 (:func:`corob.cpg._run`'s ``cpg_dt``), so its period scales by about c; the filter keeps its
 own time scale.
 

@@ -6,12 +6,12 @@ Pure functions, arrays in, arrays or floats out, no I/O.  Neuron traces ``u`` ha
 of a stimulus train both sit at time ``k * dt_s``; every conversion between steps, seconds
 and CPG time units goes through :mod:`corob.units`.
 
-What follows the reference (MODEL sections 5, 6) and where corob departs (MODEL section 11):
+What follows the reference (docs/model.md sections 5, 6) and where corob departs (docs/model.md §11.2):
 
 * :func:`period_steps` returns the true autocorrelation lag.  The reference reports one
-  step less (MODEL 6.1, 10 item 3); :func:`reference_period_steps` converts.
-* :func:`limb_correlation` returns 0, never NaN, for a limb at rest (MODEL 11, item 8).
-* :func:`q_score` divides by the delivered stimulus period by default (MODEL 11, item 7);
+  step less (docs/model.md §6.1, 10 item 3); :func:`reference_period_steps` converts.
+* :func:`limb_correlation` returns 0, never NaN, for a limb at rest (docs/model.md §11.2 item 8).
+* :func:`q_score` divides by the delivered stimulus period by default (docs/model.md §11.2 item 7);
   ``paper=True`` gives the reference's ``ratio * T0``.
 * :func:`phase_locking_value` and :func:`nm_locking` are corob's own measures; the paper
   has no event-based locking measure.
@@ -67,19 +67,19 @@ __all__ = [
     "MIN_SWING_RATIO",
 ]
 
-#: Gait labels of MODEL 6.3, in the order the paper tables them.
+#: Gait labels of docs/model.md §6.3, in the order the paper tables them.
 GAITS: tuple[str, ...] = ("walk", "trot", "pace", "bound")
 
-#: The reference's ``limbamp`` sign per limb (LH, RH, LF, RF), MODEL 6.1.  Kept so that the
-#: correlation indices map to gaits exactly as in the paper's labelling (MODEL 6.3).
+#: The reference's ``limbamp`` sign per limb (LH, RH, LF, RF), docs/model.md §6.1.  Kept so that the
+#: correlation indices map to gaits exactly as in the paper's labelling (docs/model.md §6.3).
 LIMB_SIGNS = np.array([-1.0, 1.0, -1.0, 1.0])
 
 #: Shortest lag searched for a period, in CPG steps.  The reference's ``mindelay`` is
 #: round(1 cu / dt) = 6 steps, but its slice starts one past zero lag's index, so the first
-#: lag it actually examines is 7 (MODEL 6.1).
+#: lag it actually examines is 7 (docs/model.md §6.1).
 MIN_LAG_STEPS: int = round(1.0 / units.DT_CU) + 1
 
-# Gait per flattened upper-triangle index i*4 + j of the 4x4 correlation matrix (MODEL 6.2, 6.3).
+# Gait per flattened upper-triangle index i*4 + j of the 4x4 correlation matrix (docs/model.md §6.2, 6.3).
 _PAIR_GAIT = {1: "trot", 11: "trot", 2: "pace", 7: "pace", 3: "bound", 6: "bound"}
 _WALK_BELOW = 0.3
 
@@ -108,11 +108,11 @@ def _check_u(u, name="u", batch=False) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------
-# Period (MODEL 6.1)
+# Period (docs/model.md §6.1)
 
 
 def limb_signal(u) -> np.ndarray:
-    """Complex limb signal z_i = s_i * (h(u_A,i) + 1j * h(u_B,i)), MODEL 6.1.
+    """Complex limb signal z_i = s_i * (h(u_A,i) + 1j * h(u_B,i)), docs/model.md §6.1.
 
     ``u``: shape ``(..., 4, 3)``.  Returns complex, shape ``(..., 4)``; s = :data:`LIMB_SIGNS`.
     """
@@ -166,7 +166,7 @@ def period_steps_batch(u_batch, *, start_fraction: float = 0.33, min_lag: int = 
 
 def period_steps(u, *, start_fraction: float = 0.33, min_lag: int = MIN_LAG_STEPS,
                  max_lag: int | None = None) -> int:
-    """Oscillation period in CPG steps: the true autocorrelation lag of z (MODEL 6.1).
+    """Oscillation period in CPG steps: the true autocorrelation lag of z (docs/model.md §6.1).
 
     ``u``: shape ``(steps, 4, 3)``.  The segment from ``round(start_fraction * steps)`` has
     each limb's mean removed; acf(Re z) + acf(Im z) is summed over the 4 limbs (this equals
@@ -189,7 +189,7 @@ def period_s(u, *, start_fraction: float = 0.33, min_lag: int = MIN_LAG_STEPS,
 
 
 def reference_period_steps(true_steps):
-    """The period the reference would record for a true lag (MODEL 6.1): lag - 1, or 0 for none."""
+    """The period the reference would record for a true lag (docs/model.md §6.1): lag - 1, or 0 for none."""
     p = np.asarray(true_steps)
     out = np.where(p > 0, p - 1, 0)
     return int(out) if out.ndim == 0 else out
@@ -198,18 +198,18 @@ def reference_period_steps(true_steps):
 def max_lag_steps(max_period_s: float) -> int:
     """Largest lag in steps for a longest period in seconds, as the reference's ``maxdelay``.
 
-    ``round(T_cu / dt_cu)`` with Python's round (MODEL 6.1); e.g. ``2.25 * T_in`` in a filter
-    evaluation (MODEL 5).
+    ``round(T_cu / dt_cu)`` with Python's round (docs/model.md §6.1); e.g. ``2.25 * T_in`` in a filter
+    evaluation (docs/model.md §5).
     """
     return units.period_steps(max_period_s)
 
 
 # ---------------------------------------------------------------------------------------
-# Inter-limb correlation and gait (MODEL 6.2, 6.3)
+# Inter-limb correlation and gait (docs/model.md §6.2, 6.3)
 
 
 def limb_correlation(u, *, start_fraction: float = 0.5) -> tuple[np.ndarray, float, int]:
-    """Pearson correlations of the differenced sign-flipped leg outputs (MODEL 6.2).
+    """Pearson correlations of the differenced sign-flipped leg outputs (docs/model.md §6.2).
 
     ``u``: shape ``(steps, 4, 3)``.  Per limb the signal is ``diff(Re z_i)`` over the segment
     from ``round(start_fraction * steps)``.  Returns ``(C, corrmax, corrind)``: C shape (4, 4)
@@ -236,10 +236,10 @@ def limb_correlation(u, *, start_fraction: float = 0.5) -> tuple[np.ndarray, flo
 
 
 def gait_label(corrmax: float, corrind) -> str:
-    """'walk', 'trot', 'pace' or 'bound' from corrmax and corrind (MODEL 6.3).
+    """'walk', 'trot', 'pace' or 'bound' from corrmax and corrind (docs/model.md §6.3).
 
     Walk when corrmax < 0.3 or corrind == 0; else {1, 11} trot, {2, 7} pace, {3, 6} bound.
-    The indices refer to the sign-flipped signals (MODEL 6.3), so they look swapped against
+    The indices refer to the sign-flipped signals (docs/model.md §6.3), so they look swapped against
     the physical pairs.  ``corrind`` may be a float (the data files hold e.g. ``11.0``).
     """
     ind = float(corrind)
@@ -263,11 +263,11 @@ def gait_labels(corrmax, corrind) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------
-# Filter score (MODEL 5)
+# Filter score (docs/model.md §5)
 
 
 def delivered_period_s(stimulus_period_s):
-    """The stimulus period actually delivered: rounded to whole CPG steps (MODEL 3.3), in s."""
+    """The stimulus period actually delivered: rounded to whole CPG steps (docs/model.md §3.3), in s."""
     return _delivered(stimulus_period_s)
 
 
@@ -280,14 +280,14 @@ def _delivered(stimulus_period_s):
 
 def q_score(t_out_s, ratio, t0_s, sigma0=0.0, *, delivered_period_s=None, paper: bool = False,
             eps: float = 0.1, max_r: float = 4.5):
-    """Entrainment score Q of one run (MODEL 5); scalars or broadcastable arrays.
+    """Entrainment score Q of one run (docs/model.md §5); scalars or broadcastable arrays.
 
     r = 2 * T_out / T_in; Q = 0 when r == 0 or r > max_r, else
     1 / (1 + |round(r) - r| / eps + sigma0 / eps), round half to even as Python's.
 
     T_in, in seconds: ``delivered_period_s`` if given; else, with ``paper=True``, the
     reference's ``ratio * t0_s``; else the period delivered for ``ratio * t0_s``, i.e.
-    rounded to whole CPG steps (MODEL 11, item 7).  ``t_out_s`` is the measured period in
+    rounded to whole CPG steps (docs/model.md §11.2 item 7).  ``t_out_s`` is the measured period in
     seconds (0 for none).  Returns a float for scalar input, else an array.
     """
     if paper and delivered_period_s is not None:
@@ -315,7 +315,7 @@ def q_score_paper(t_out_s, ratio, t0_s, sigma0=0.0, *, eps: float = 0.1, max_r: 
 
 
 def sigma0(filter_in, *, start: int = 2400, stop: int = 4801) -> float:
-    """Filter output noise sigma_0: mean over limbs of the std over steps start..stop-1 (MODEL 5).
+    """Filter output noise sigma_0: mean over limbs of the std over steps start..stop-1 (docs/model.md §5).
 
     ``filter_in``: shape ``(steps, 4)``, the filter's drive to each limb's interneuron from an
     unstimulated run.  The slice bounds are the reference's (4801 steps, the last half).
@@ -330,12 +330,12 @@ def sigma0(filter_in, *, start: int = 2400, stop: int = 4801) -> float:
 
 
 # ---------------------------------------------------------------------------------------
-# Wavelet synchrony (MODEL 6.4)
+# Wavelet synchrony (docs/model.md §6.4)
 
 
 def wavelet_sync(u, period_s: float, *, dt_s: float = units.STEP_S, gamma: float = 0.667,
                  gamma2: float = 2.0, per_limb: bool = False, normalise: bool = False) -> np.ndarray:
-    """Morlet-like wavelet power of the leg signals at one period, smoothed (MODEL 6.4, Fig 6).
+    """Morlet-like wavelet power of the leg signals at one period, smoothed (docs/model.md §6.4, Fig 6).
 
     Per limb the signal is ``diff(s_i * h(u_A,i))``, correlated with
     w(t) = (cos(2 pi t / T) - exp(-1/(2 gamma^2))) * exp(-(gamma t / T)^2 / 2) on a half-open
@@ -379,7 +379,7 @@ def _conv_same(x: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 def event_times(leg_output, *, dt_s: float = units.STEP_S, rel_prominence: float = 0.25,
                 t0_s: float = 0.0) -> np.ndarray:
-    """Gait events: peaks of the leg output's step difference (MODEL 6.4's Fig 6 markers).
+    """Gait events: peaks of the leg output's step difference (docs/model.md §6.4's Fig 6 markers).
 
     ``leg_output``: shape ``(steps,)``, sample k at ``t0_s + k * dt_s``.  Peaks of
     ``diff(leg_output)`` (index k = the step from k to k+1) with a prominence of at least
@@ -405,7 +405,7 @@ def onset_times(train, *, dt_s: float = units.STEP_S, t0_s: float = 0.0) -> np.n
 
 
 def _fill_gaps(onsets: np.ndarray) -> np.ndarray:
-    """Insert evenly spaced virtual onsets where impulses were skipped (MODEL 3.3 skipevery)."""
+    """Insert evenly spaced virtual onsets where impulses were skipped (docs/model.md §3.3 skipevery)."""
     d = np.diff(onsets)
     typical = np.median(d)
     k = np.maximum(np.round(d / typical).astype(int), 1)
@@ -554,7 +554,7 @@ def entrainment_scores(u, train, t_in_s: float, *, dt_s: float = units.STEP_S,
 
     ``u``: shape ``(steps, 4, 3)``; ``train``: shape ``(steps,)``, the 0/1 impulse train on
     the same steps; ``t_in_s``: stimulus period in s.  ``period_s`` as in a filter evaluation
-    (MODEL 5: longest period ``max_period_factor * t_in_s``); ``sync`` = mean over the samples
+    (docs/model.md §5: longest period ``max_period_factor * t_in_s``); ``sync`` = mean over the samples
     from ``start_fraction`` of :func:`wavelet_sync` at ``t_in_s`` (not normalised); PLV and n:m
     use the gait events (:func:`event_times` of Re z_i) from ``start_fraction`` on, against
     all onsets (skipped impulses filled in).  ``plv`` is the mean over limbs; ``nm`` is the
@@ -596,7 +596,7 @@ def leg_swing(u, *, start_fraction: float = 0.5) -> float:
     """The gait's size: the mean over limbs of the peak-to-peak h(u_A) from ``start_fraction`` on.
 
     A stimulus that *silences* the CPG leaves a ripple whose period can lock to the beat and
-    score a perfect Q (MODEL 5) while the robot stops walking; comparing this swing with and
+    score a perfect Q (docs/model.md §5) while the robot stops walking; comparing this swing with and
     without the stimulus tells entrainment from silencing.  ``u``: shape (steps, 4, 3).
     """
     a = _check_u(u)
@@ -604,7 +604,7 @@ def leg_swing(u, *, start_fraction: float = 0.5) -> float:
     return float(np.ptp(h, axis=0).mean()) if h.shape[0] else 0.0
 
 
-#: "Upright": the mean normalised height above this (MODEL 6.3, 5).
+#: "Upright": the mean normalised height above this (docs/model.md §6.3, 5).
 UPRIGHT_H = 0.75
 #: "Entrains rather than silences": the gait's swing under the beats at least this share of
 #: its free swing (below it the filter has stopped the walk and Q locks on the ripple).
@@ -631,17 +631,17 @@ def gait_kept(swing, free_swing) -> float:
 
 
 def filter_objectives(height, q, swing, free_swing: float | None = None) -> tuple:
-    """Per ratio H_k Q_k (MODEL 5), or H_k Q_k min(1, swing_k / free_swing) (corob's gait-keeping objective)."""
+    """Per ratio H_k Q_k (docs/model.md §5), or H_k Q_k min(1, swing_k / free_swing) (corob's gait-keeping objective)."""
     if free_swing is None:
         return tuple(float(h * qq) for h, qq in zip(height, q))
     return tuple(float(h * qq * gait_kept(w, free_swing)) for h, qq, w in zip(height, q, swing))
 
 
 def stimulated_run_scores(u, stimulus_period_steps: int, ratio: float, t0_s: float, sigma0: float = 0.0):
-    """(T_out in s, Q, leg swing) of one stimulated run of the filter evaluation (MODEL 5, corob's Q).
+    """(T_out in s, Q, leg swing) of one stimulated run of the filter evaluation (docs/model.md §5, corob's Q).
 
     T_out is the gait period with lags up to 2.25 x the delivered stimulus period; Q uses the
-    delivered period (MODEL 11, do differently 7).  The one place the embodied evaluation and
+    delivered period (docs/model.md §11.2 item 7).  The one place the embodied evaluation and
     the disembodied surrogate score a run, so the two cannot drift apart.
     """
     t_in = units.steps_to_s(stimulus_period_steps)

@@ -1,10 +1,10 @@
-"""The MuJoCo quadruped: a parametric Solo-12-like body (MODEL sections 9, 11 and 12).
+"""The MuJoCo quadruped: a parametric Solo-12-like body (docs/model.md sections 9, 11 and 12).
 
 Build, then compile, then step: :func:`build_mjcf` turns a frozen :class:`Morphology` into an
 MJCF string, :class:`Body` compiles it once into ``model`` and ``data``, looks every joint,
 actuator and foot up once into index arrays, and steps with a thin ``mj_step``.
 
-Frames and signs (MODEL 11, items 4 and 5), stated once here:
+Frames and signs (docs/model.md §11.2 items 4 and 5), stated once here:
 
 * World: MuJoCo's right-handed frame, x forward (the robot's initial heading), y left, z up;
   the floor is the plane z = 0.
@@ -15,7 +15,7 @@ Frames and signs (MODEL 11, items 4 and 5), stated once here:
   swings the foot *backward* and a *negative* knee angle bends the knee backward (Solo's
   stance is leg +0.8, knee -1.6 rad).  The left and right legs are mirror images, so the
   same leg and knee command on both sides gives mirror-image motion: corob applies no
-  left/right sign flip (the reference's flip, MODEL 2.2, existed only because its Unity
+  left/right sign flip (the reference's flip, docs/model.md §2.2, existed only because its Unity
   hinges were mirrored).
 * Hip abduction (``hip``, HAA) turns about -x on the left legs and +x on the right legs,
   so one command moves both feet outward or both inward; a *negative* command splays
@@ -78,7 +78,7 @@ __all__ = [
     "make_renderer",
 ]
 
-#: The reference's centre-of-mass command amplitude theta_C, in action units (MODEL 4, 11.6).
+#: The reference's centre-of-mass command amplitude theta_C, in action units (docs/model.md §4, §11.2 item 6).
 PAPER_THETA_C: float = 0.015
 #: Limb names in CPG order.
 LIMBS: tuple[str, ...] = ("LH", "RH", "LF", "RF")
@@ -106,7 +106,7 @@ class Morphology:
     (:attr:`height_norm_m`, :attr:`substeps`) is computed from the fields, so it follows.
 
     The defaults were chosen by running paper CPG genomes on this body through the 30 s
-    schedule of MODEL 4 (a plain NumPy CPG, 80 normal-body genomes, theta_C amplitude
+    schedule of docs/model.md §4 (a plain NumPy CPG, 80 normal-body genomes, theta_C amplitude
     0.015 or 0.05); the figures below come from those runs.
 
     Actuator gains: the real Solo runs joint PD at 1 kHz with kp 5 Nm/rad, kd 0.1 Nms/rad.
@@ -135,7 +135,7 @@ class Morphology:
     """
 
     name: str = "normal"
-    # Masses (MODEL 12).
+    # Masses (docs/model.md §12).
     base_mass_kg: float = 1.2
     shoulder_mass_kg: float = 0.145
     upper_leg_mass_kg: float = 0.148
@@ -177,7 +177,7 @@ class Morphology:
     # Simulation.
     timestep_s: float = 0.005
     # Controller interface.
-    #: Amplitude of the centre-of-mass command theta_C, action units (MODEL 11.6).
+    #: Amplitude of the centre-of-mass command theta_C, action units (docs/model.md §11.2 item 6).
     theta_c_amplitude: float = 0.05
     #: The pose that defines H = 1, action units: hip, leg, knee (the leg and knee are a
     #: mid-range genome's zero angles with knee = -2 leg, which puts the foot under the hip).
@@ -232,7 +232,7 @@ class Morphology:
         fixed figure of the body, computed from the geometry with the lowest foot on the
         floor, not a per-genome one: it is then a physical height comparable across genomes
         and plays the role of the reference's per-body normaliser (0.4 m normal, 0.2 m
-        short, MODEL 4).  The paper genomes' zero poses stand at H = 0.81 to 1.2, and gravity
+        short, docs/model.md §4).  The paper genomes' zero poses stand at H = 0.81 to 1.2, and gravity
         sags the nominal stance to H = 0.97 (mostly hip abduction yielding under load).
         """
         hip, leg, knee = nominal_pose(self)
@@ -241,7 +241,7 @@ class Morphology:
 
 MORPHOLOGIES: dict[str, Morphology] = {
     "normal": Morphology(),
-    # Paper: 40% shorter upper leg and 33% shorter lower leg, all else equal (MODEL 9, 12).
+    # Paper: 40% shorter upper leg and 33% shorter lower leg, all else equal (docs/model.md §9, 12).
     "short": Morphology(name="short", upper_leg_m=0.096, lower_leg_m=0.107),
 }
 
@@ -273,7 +273,7 @@ def standing_pose(body_params, theta_c: float = 0.0) -> tuple[np.ndarray, np.nda
     """A genome's zero pose (hip, leg, knee), rad, each shape (4,), limbs LH, RH, LF, RF.
 
     ``body_params`` is a :class:`corob.genome.BodyParams` (action units); ``theta_c`` is the
-    centre-of-mass command in action units, added to the leg angle (MODEL 2.2).  The hip
+    centre-of-mass command in action units, added to the leg angle (docs/model.md §2.2).  The hip
     angle is the same number on all four limbs: the joint axes do the mirroring.
     """
     hip = np.full(4, units.action_to_rad(body_params.hip_angle))
@@ -460,7 +460,7 @@ def build_mjcf(morph: Morphology, timestep_s: float | None = None) -> str:
 
 
 # --------------------------------------------------------------------------------------
-# Tilt measures (MODEL 2.4 and 4, translated to MuJoCo's frame)
+# Tilt measures (docs/model.md §2.4 and 4, translated to MuJoCo's frame)
 #
 # The reference observed Unity's left-handed frame: x lateral (right), y up, z forward, with
 # o[3:6] = n_top and o[6:9] = n_front.  In MuJoCo's right-handed frame (x forward, y left,
@@ -494,7 +494,7 @@ def tilt_magnitude(top: np.ndarray) -> float:
 
 
 class Observation(NamedTuple):
-    """The base's pose as the reference observed it (MODEL 2.4), world frame.
+    """The base's pose as the reference observed it (docs/model.md §2.4), world frame.
 
     ``position`` (3,) m, base centre; ``top`` (3,) the base's z axis; ``front`` (3,) the
     base's x axis (unit vectors).

@@ -119,7 +119,7 @@ def _cmd_champions(args) -> int:
         return 0
     print(f"The paper's {len(rows)} champion CPGs, disembodied at I_DC={args.i_dc} (seed {args.seed}).")
     print("period: corob's true autocorrelation lag; paper T0: the brain file's header, which is one")
-    print("CPG step (8.3 ms) short by the reference's off-by-one (MODEL 10, item 3).\n")
+    print("CPG step (8.3 ms) short by the reference's off-by-one (docs/model.md §10 item 3).\n")
     print(f"{'name':6} {'body':6} {'period_s':>9} {'paper T0':>9} {'match':>6} {'corrmax':>8}  gait")
     n_match = 0
     for r in rows:

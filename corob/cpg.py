@@ -1,9 +1,9 @@
-"""The 12-neuron quadruped CPG, optionally driven through the 6-neuron filter (MODEL 1-3).
+"""The 12-neuron quadruped CPG, optionally driven through the 6-neuron filter (docs/model.md §1-3).
 
-Forward Euler with dt = 0.16 CPG units, exactly the step of MODEL 1.2: every neuron is
+Forward Euler with dt = 0.16 CPG units, exactly the step of docs/model.md §1.2: every neuron is
 updated from the same pre-step state; the inter-limb term reaches only interneurons; the
 per-neuron inputs (tilt feedback into A and B, the filter output into IN) and the drive
-d * I_DC are added last.  With a filter (MODEL 3.2) the low-pass and the filter step come
+d * I_DC are added last.  With a filter (docs/model.md §3.2) the low-pass and the filter step come
 first, and the filter's *new* output enters the interneurons in the same step.
 
 Limb order 0=LH, 1=RH, 2=LF, 3=RF; neuron order 0=A (leg), 1=B (knee), 2=IN.
@@ -48,7 +48,7 @@ __all__ = [
 
 N_LIMBS = 4
 N_NEURONS = 3  # A, B, IN
-#: CPG steps of burn-in before anything is measured or the body moves (MODEL 1.4: 8.33 s).
+#: CPG steps of burn-in before anything is measured or the body moves (docs/model.md §1.4: 8.33 s).
 BURN_IN_STEPS = 1000
 N_UNITS = N_LIMBS * N_NEURONS
 
@@ -62,7 +62,7 @@ _DT = units.DT_CU  # numba freezes module floats into the kernels as constants
 # Fused multiply-add only: 1.4x faster population steps, results change in the last bits,
 # and no flag that assumes away NaN or inf (a diverging network must show up).
 _FASTMATH = {"contract"}
-# The filter's fixed neuron parameters (MODEL 3), frozen into the kernel like _DT.
+# The filter's fixed neuron parameters (docs/model.md §3), frozen into the kernel like _DT.
 _FA, _FB, _FGAM, _FKAP, _FU0, _FTH = FILTER_A, FILTER_B, FILTER_GAMMA, FILTER_KAPPA, FILTER_U0, FILTER_THRESHOLD
 
 
@@ -82,7 +82,7 @@ def pack_cpg(params: CPGParams) -> np.ndarray:
 
 
 def initial_cpg_state(seed) -> tuple[np.ndarray, np.ndarray]:
-    """The seeded CPG state of MODEL 1.4 / 11.3: for limbs 0..3 in turn u = -rng.random(3), v = 0.
+    """The seeded CPG state of docs/model.md §1.4 / 11.3: for limbs 0..3 in turn u = -rng.random(3), v = 0.
 
     Returns (u, v), each shape (4, 3).
     """
@@ -99,7 +99,7 @@ def initial_cpg_state(seed) -> tuple[np.ndarray, np.ndarray]:
 
 @njit(inline="always", cache=True, error_model="numpy", fastmath=_FASTMATH)
 def _update(uu, vv, h0, h1, h2, a, kap, u0, bias, w0, w1, w2, bgain, gam, drive, coup, z, i_dc, dt):
-    """One neuron's Euler step (MODEL 1.2) from pre-step values; returns (u, v).
+    """One neuron's Euler step (docs/model.md §1.2) from pre-step values; returns (u, v).
 
     ``h0..h2``: pre-step h(u) of the limb's A, B, IN; ``coup``: inter-limb input (0 for A, B);
     ``z``: the per-neuron input (feedback or filter output).  Scalars only, so that inlining
@@ -145,11 +145,11 @@ def _dot4(m0, m1, m2, m3, x0, x1, x2, x3):
 @njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, use_fb, tr_u, tr_out, record,
          cpg_dt=_DT):
-    """``steps`` Euler steps of B networks in place (MODEL 1.2, and 3.2 with ``has_filter``).
+    """``steps`` Euler steps of B networks in place (docs/model.md §1.2, and 3.2 with ``has_filter``).
 
     One network runs network-major (a tight scalar loop, the body loop's case); several run
     neuron-major with the network index innermost, which LLVM vectorises across networks.  ``coupled=False``
-    steps the filter without feeding the CPG (the reference's embodied burn-in, MODEL 11.5).
+    steps the filter without feeding the CPG (the reference's embodied burn-in, docs/model.md §11.1 item 5).
     ``cpg_dt``: the CPG's Euler step in CPG units, dt / c for a time scale c on all of its tau and T
     (corob's adaptive mode, :mod:`corob.adaptive`); the filter always steps by dt.
     """
@@ -342,7 +342,7 @@ class CPGState:
 
     ``u``, ``v``: shape (4, 3), limbs LH, RH, LF, RF, neurons A, B, IN.  With a filter,
     ``filter_u``, ``filter_v`` (shape (6,)) and ``lowpass``, the low-passed stimulus I_f
-    of the last step (MODEL 3.3), so consecutive calls continue one another exactly.
+    of the last step (docs/model.md §3.3), so consecutive calls continue one another exactly.
     """
 
     u: np.ndarray
@@ -384,7 +384,7 @@ class CPG:
         return self.genome.cpg
 
     def initial_state(self, seed, filter_seed=None) -> CPGState:
-        """The seeded state (MODEL 11.3); the filter's from ``default_rng(filter_seed)``, or ``seed + 1`` if None."""
+        """The seeded state (docs/model.md §11.1 item 3); the filter's from ``default_rng(filter_seed)``, or ``seed + 1`` if None."""
         u, v = initial_cpg_state(seed)
         if self.filter is None:
             return CPGState(u=u, v=v)

@@ -1,7 +1,7 @@
 """Properties of CPGs run alone, without a body: period, inter-limb correlation and gait.
 
 The paper's data show that a robot's walking period is almost always its CPG's own
-disembodied period (MODEL 8, paper-data README), so these cheap measurements stand in for
+disembodied period (docs/model.md §8, paper-data README), so these cheap measurements stand in for
 embodied ones wherever the body is not the question: ``corob cpg-props``, the filter
 surrogate of the evolution engine, the notebooks.
 """
@@ -107,7 +107,7 @@ class FilterScore:
 
 def filter_scores(cpg_genome, filters, *, t0_s: float, ratios, seeds, jitter: float = 0.0, frames: int = 400,
                   skip_every: int = 4, i_dc: float = 0.5) -> list[FilterScore]:
-    """The filter evaluation of MODEL 5 on the disembodied CPG, a whole population in one batch.
+    """The filter evaluation of docs/model.md §5 on the disembodied CPG, a whole population in one batch.
 
     The surrogate of the evolution engine: the paper's data show the embodied period is almost
     always the disembodied one, so Q can be scored without the body.  Seeds and schedule are

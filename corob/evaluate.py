@@ -1,14 +1,14 @@
-"""The embodied evaluation: schedules, runs and scores of a robot (MODEL 4, 5).
+"""The embodied evaluation: schedules, runs and scores of a robot (docs/model.md §4, 5).
 
 A run (:func:`rollout`) steps a :class:`corob.robot.Robot` through a :class:`Schedule` of
 per-decision I_DC and theta_C, recording the base's pose before every decision and the
 neurons after every CPG step.  Small pure functions turn a run into stage measures and
 fitness terms, so each term can be checked on synthetic stage measurements.
 
-* The CPG evaluation (MODEL 4): burn-in at I_DC 1, three 10 s stages (I_DC 1 -> 0.5, 0.5,
+* The CPG evaluation (docs/model.md §4): burn-in at I_DC 1, three 10 s stages (I_DC 1 -> 0.5, 0.5,
   0.5 -> 1; theta_C -A then +A), F1..F4 as coded, median over repeats with seeds.
-* The filter evaluation (MODEL 5): 40 s at I_DC 0.5 with impulses every round(ratio T0)
-  steps; H, T_out from the neurons, Q with the delivered period (MODEL 11, do differently 7).
+* The filter evaluation (docs/model.md §5): 40 s at I_DC 0.5 with impulses every round(ratio T0)
+  steps; H, T_out from the neurons, Q with the delivered period (docs/model.md §11.2 item 7).
 """
 
 from __future__ import annotations
@@ -55,11 +55,11 @@ __all__ = [
 #: physical run scores (the paper's worst recorded were -6.5, -54, -5.2, 2.6), yet finite,
 #: so NSGA-III's normalisation stays finite.
 UNSTABLE_FITNESS = (-10.0, -60.0, -10.0, 0.0)
-#: Stimulus period ratios of the filter evolution and of the final evaluation (MODEL 5).
+#: Stimulus period ratios of the filter evolution and of the final evaluation (docs/model.md §5).
 FILTER_RATIOS = (0.618, 1.0, 1.618)
 FILTER_RATIOS_FINAL = (0.618, 0.786, 1.0, 1.272, 1.618)
 
-#: Frames of one stage of the CPG evaluation (MODEL 4); theta_C ramps over RAMP_FRAMES.
+#: Frames of one stage of the CPG evaluation (docs/model.md §4); theta_C ramps over RAMP_FRAMES.
 STAGE_FRAMES = 100
 
 
@@ -87,7 +87,7 @@ class Schedule:
 
 def cpg_schedule(theta_c_amplitude: float, dc=(1.0, 0.5, 0.5, 1.0), stage_frames: int = STAGE_FRAMES,
                  ramp_frames: int = RAMP_FRAMES) -> Schedule:
-    """The three-stage schedule of the CPG evaluation (MODEL 4).
+    """The three-stage schedule of the CPG evaluation (docs/model.md §4).
 
     I_DC sweeps dc[s] -> dc[s+1] linearly within stage s (1 -> 0.5, 0.5, 0.5 -> 1); theta_C is
     -A through stage 1, then ramps to +A over the first ``ramp_frames`` of stage 2 and holds.
@@ -150,8 +150,8 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
 
     ``genome``: CPG genome or alleles; ``filter``: filter genome, alleles or None; ``stimulus``:
     per-CPG-step impulse train of length >= 12 x frames (needs a filter).  ``seed`` seeds the
-    CPG state (MODEL 11.3), ``filter_seed`` the filter's (default seed + 1).  The CPG (and
-    filter, uncoupled, MODEL 11.5) burn in for 1000 steps at ``schedule.burn_in_i_dc``.
+    CPG state (docs/model.md §11.1 item 3), ``filter_seed`` the filter's (default seed + 1).  The CPG (and
+    filter, uncoupled, docs/model.md §11.1 item 5) burn in for 1000 steps at ``schedule.burn_in_i_dc``.
     ``observer(body, frame)``, if given, is called every ``observe_every`` physics steps
     (default: once per decision), e.g. to render a video.  ``detail`` also records joint
     angles and foot contacts every frame (the evaluation does not need them).  Stops early,
@@ -219,7 +219,7 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
 
 
 # --------------------------------------------------------------------------------------
-# Stage measures and fitness (MODEL 4), small pure functions
+# Stage measures and fitness (docs/model.md §4), small pure functions
 
 
 @dataclass(frozen=True)
@@ -234,11 +234,11 @@ class StageMeasure:
 
 
 def stage_measures(r: Rollout, stage_frames: int) -> list[StageMeasure]:
-    """Per-stage y, x, H, tilt of a rollout (MODEL 4).
+    """Per-stage y, x, H, tilt of a rollout (docs/model.md §4).
 
     Displacement from the stage's first frame to the next stage's first frame (the last
     stage ends after the last frame: corob counts the final 0.1 s the reference missed,
-    MODEL 10 item 14), projected on the heading at the stage start.
+    docs/model.md §10 item 14), projected on the heading at the stage start.
     """
     out = []
     for s in range(max(1, r.frames // stage_frames)):
@@ -275,7 +275,7 @@ def f4(stages) -> float:
 
 
 def fitness_terms(stages) -> tuple[float, float, float, float]:
-    """F1..F4 as coded in the reference (MODEL 4), each stage with its own sideways x_j."""
+    """F1..F4 as coded in the reference (docs/model.md §4), each stage with its own sideways x_j."""
     if len(stages) != 3:
         raise ValueError(f"the CPG fitness needs 3 stages, got {len(stages)}")
     return (f1(stages[0]), f2(stages[1]), f3(stages[2]), f4(stages))
@@ -325,7 +325,7 @@ def _gait_of(u: np.ndarray):
 
 def evaluate_cpg_once(genome, body: Body, seed: int, theta_c_amplitude: float | None = None,
                       interp_chunks: int = 4) -> CPGEvaluation:
-    """One evaluation on the three-stage schedule (MODEL 4)."""
+    """One evaluation on the three-stage schedule (docs/model.md §4)."""
     amp = body.morphology.theta_c_amplitude if theta_c_amplitude is None else theta_c_amplitude
     sched = cpg_schedule(amp)
     r = rollout(genome, body, sched, seed=seed, interp_chunks=interp_chunks)
@@ -358,7 +358,7 @@ def evaluate_cpg(genome, body="normal", *, seed: int = 111, repeats: int = 3,
 
 
 # --------------------------------------------------------------------------------------
-# The filter evaluation (MODEL 5)
+# The filter evaluation (docs/model.md §5)
 
 
 def natural_period_s(genome, body="normal", *, seed: int = 111, frames: int = 300) -> float:
@@ -377,7 +377,7 @@ def natural_gait(genome, body="normal", *, seed: int = 111, frames: int = 300) -
 
 
 def sigma0(genome, filter, *, seed: int = 111, steps: int = 4801, i_dc: float = 0.5) -> float:
-    """sigma_0 of MODEL 5: the filter output's spread with no stimulus, disembodied, no burn-in.
+    """sigma_0 of docs/model.md §5: the filter output's spread with no stimulus, disembodied, no burn-in.
 
     corob draws the initial state from ``seed`` (the reference used an unseeded one).
     """
@@ -429,7 +429,7 @@ class FilterResult:
 
 def stimulated_run(genome, filter, body: Body, period_steps: int, ratio: float, t0_s: float, sigma0: float, *,
                    seed: int, jitter: float = 0.0, frames: int = 400, skip_every: int = 4, adaptive=None):
-    """One stimulated run of the filter evaluation (MODEL 5): ``(FilterRun, Rollout, impulse train)``.
+    """One stimulated run of the filter evaluation (docs/model.md §5): ``(FilterRun, Rollout, impulse train)``.
 
     A ``frames``-decision run at I_DC 0.5, theta_C 0, impulses every ``period_steps`` CPG steps
     with every ``skip_every``-th skipped; the CPG seeded with ``seed``, the filter with seed + 1,
@@ -452,7 +452,7 @@ def stimulated_run(genome, filter, body: Body, period_steps: int, ratio: float, 
 def evaluate_filter(genome, filter, body="normal", *, t0_s: float, ratios=FILTER_RATIOS, seed: int = 111,
                     repeats: int = 1, jitter: float = 0.0, frames: int = 400, skip_every: int = 4,
                     adaptive=None) -> FilterResult:
-    """The filter evaluation of MODEL 5 with corob's Q (delivered period, true lags).
+    """The filter evaluation of docs/model.md §5 with corob's Q (delivered period, true lags).
 
     For each ratio (ratio-major, ``repeats`` each; run i seeds the CPG with seed + 3i, the
     filter with seed + 3i + 1 and the jitter with seed + 3i + 2): a 40 s run at I_DC 0.5,

@@ -1,6 +1,6 @@
-"""The 6-neuron input filter between the stimulus and the CPG interneurons (MODEL section 3).
+"""The 6-neuron input filter between the stimulus and the CPG interneurons (docs/model.md §3).
 
-The filter's dynamics are stepped inside the CPG kernel (``corob.cpg``), because MODEL 3.2
+The filter's dynamics are stepped inside the CPG kernel (``corob.cpg``), because docs/model.md §3.2
 couples the two within one step: the filter steps first, then its new state's output
 ``M h(u - 0.15)`` enters the interneurons in the same CPG step.  This module owns what is
 the filter's alone: its packed parameter vector and its seeded initial state.
@@ -47,7 +47,7 @@ def pack_filter(params: FilterParams) -> np.ndarray:
 
 
 def initial_filter_state(seed) -> tuple[np.ndarray, np.ndarray]:
-    """The seeded filter state of MODEL 1.4: for neurons 0..5 in turn u = -rng.random(), v = 0.
+    """The seeded filter state of docs/model.md §1.4: for neurons 0..5 in turn u = -rng.random(), v = 0.
 
     Returns (u, v), each shape (6,).
     """

@@ -1,10 +1,10 @@
 """Genome codecs: the 32-allele CPG+body genome and the 62-allele filter genome.
 
-Alleles are integers 1..10 and decode through p = allele / 10 exactly as tabled in MODEL
+Alleles are integers 1..10 and decode through p = allele / 10 exactly as tabled in docs/model.md
 sections 2 and 3 (the filter genome is read from its end).  Decoded parameters are small
 frozen dataclasses holding numpy arrays in the shapes the kernels use.
 
-This module also reads the paper's data files (MODEL section 8) and corob's own genome
+This module also reads the paper's data files (docs/model.md §8) and corob's own genome
 files, returning genomes with their fitness tuples and header fields.
 """
 
@@ -86,12 +86,12 @@ def _readonly(a) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------
-# CPG genome (MODEL section 2)
+# CPG genome (docs/model.md §2)
 
 
 @dataclass(frozen=True)
 class CPGParams:
-    """Decoded neural parameters of the 12-neuron CPG (MODEL section 2, alleles 0..22).
+    """Decoded neural parameters of the 12-neuron CPG (docs/model.md §2, alleles 0..22).
 
     Limb order 0=LH, 1=RH, 2=LF, 3=RF; neuron order 0=A (leg), 1=B (knee), 2=IN.
     """
@@ -109,7 +109,7 @@ class CPGParams:
 
 @dataclass(frozen=True)
 class BodyParams:
-    """Decoded body-interface parameters (MODEL section 2, alleles 23..31), in action units."""
+    """Decoded body-interface parameters (docs/model.md §2, alleles 23..31), in action units."""
 
     q_a_side: float  #: tilt feedback gain, side tilt into neuron A
     q_a_front: float  #: tilt feedback gain, front tilt into neuron A
@@ -187,22 +187,22 @@ class CPGGenome:
 
 
 # --------------------------------------------------------------------------------------
-# Filter genome (MODEL section 3)
+# Filter genome (docs/model.md §3)
 
-#: Fixed filter neuron parameters (MODEL section 3): a, b, gamma, kappa, u0, output threshold.
+#: Fixed filter neuron parameters (docs/model.md §3): a, b, gamma, kappa, u0, output threshold.
 FILTER_A = 2.0
 FILTER_B = 0.3
 FILTER_GAMMA = 0.03
 FILTER_KAPPA = 4.0
 FILTER_U0 = 1.0
 FILTER_THRESHOLD = 0.15
-#: Impulse height of the stimulus before the low-pass (MODEL 3.3).
+#: Impulse height of the stimulus before the low-pass (docs/model.md §3.3).
 IMPULSE_HEIGHT = 100.0
 
 
 @dataclass(frozen=True)
 class FilterParams:
-    """Decoded parameters of the 6-neuron input filter (MODEL section 3)."""
+    """Decoded parameters of the 6-neuron input filter (docs/model.md §3)."""
 
     rate: float  #: Gamma, the low-pass rate in 1/cu (f = 0.16 * rate per step)
     bias: float  #: shared bias c of all six neurons
@@ -272,7 +272,7 @@ def parse_alleles(text: str) -> tuple[int, ...]:
 
 
 # --------------------------------------------------------------------------------------
-# Genome files (MODEL section 8, and corob's own JSON)
+# Genome files (docs/model.md §8, and corob's own JSON)
 
 
 @dataclass(frozen=True)
@@ -378,7 +378,7 @@ def _parse_header(lines: list[str], path: Path) -> dict:
 
 
 def read_genome_file(path) -> GenomeFile:
-    """Read any genome file of the paper's formats (MODEL section 8) or corob's own.
+    """Read any genome file of the paper's formats (docs/model.md §8) or corob's own.
 
     Paper formats: genome lines are Python list literals, each optionally followed by a
     fitness tuple line; a header (filter-evolution files) and a logbook (a ``gen`` line then
@@ -502,7 +502,7 @@ def _read_json(path: Path, text: str) -> GenomeFile:
 
 
 def read_grid(path) -> np.ndarray:
-    """Read a 21 x 9 parameter grid (MODEL 8.5): rows I_DC = 0, 0.05, ..., 1; columns theta_C = -0.02 .. 0.02."""
+    """Read a 21 x 9 parameter grid (docs/model.md §8.5): rows I_DC = 0, 0.05, ..., 1; columns theta_C = -0.02 .. 0.02."""
     path = Path(path)
     try:
         lines = path.read_text().splitlines()

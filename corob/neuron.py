@@ -1,4 +1,4 @@
-"""The modified Matsuoka neuron (MODEL section 1.1), as compiled scalar building blocks.
+"""The modified Matsuoka neuron (docs/model.md §1.1), as compiled scalar building blocks.
 
     du/dtau = -u - a * S(kappa (u - u0)) * v + c + d * I_DC + sum_l W[k, l] h(u_l) + inpw * z
     dv/dtau = -gamma * v + b * h(u)

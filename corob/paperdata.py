@@ -2,7 +2,7 @@
 
 Szorkovszky, Veenstra, Glette, "Central pattern generators evolved for real-time adaptation
 to rhythmic stimuli": final CPG populations, their re-evaluations and measurements, and
-the 38 CPGs ("champions") whose filters were evolved (MODEL section 8).
+the 38 CPGs ("champions") whose filters were evolved (docs/model.md §8).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def path(name: str) -> Path:
 
 @dataclass(frozen=True)
 class Champion:
-    """One of the 38 CPGs the paper evolved filters for (MODEL 8.4, 8.6).
+    """One of the 38 CPGs the paper evolved filters for (docs/model.md §8.4, 8.6).
 
     ``name`` is like ``N5-4`` (body initial, run, pick m of F*_m); ``base_period_s`` is the
     brain file's ``Base period:`` header converted from CPG units.
@@ -70,7 +70,7 @@ def champions(body: str | None = None) -> list[Champion]:
 
 
 def cpg_alldata(body: str, tilt: str = "forward") -> GenomeFile:
-    """``cpg_{,short_}alldata_5runs_{forward,notilt}.txt`` (MODEL 8.3)."""
+    """``cpg_{,short_}alldata_5runs_{forward,notilt}.txt`` (docs/model.md §8.3)."""
     if body not in BODIES or tilt not in ("forward", "notilt"):
         raise UserError(f"body must be one of {BODIES} and tilt 'forward' or 'notilt', got {body!r}, {tilt!r}")
     stem = "cpg_alldata" if body == "normal" else "cpg_short_alldata"
@@ -78,7 +78,7 @@ def cpg_alldata(body: str, tilt: str = "forward") -> GenomeFile:
 
 
 def evolution_final(body: str, run: int) -> GenomeFile:
-    """``nsga_unity{,short}_t4_g200_{run}_final.txt`` (MODEL 8.2): the re-evaluated final population."""
+    """``nsga_unity{,short}_t4_g200_{run}_final.txt`` (docs/model.md §8.2): the re-evaluated final population."""
     if body not in BODIES or run not in range(1, 6):
         raise UserError(f"body must be one of {BODIES} and run 1..5, got {body!r}, {run!r}")
     return read_genome_file(path(f"nsga_{_PREFIX[body]}_t4_g200_{run}_final.txt"))

@@ -1,20 +1,20 @@
 """The paper's analyses of its own data: upright filter, gaits, mixed models, filter scores.
 
-Pure functions over the shipped data (:mod:`corob.paperdata`, MODEL section 8) that return
+Pure functions over the shipped data (:mod:`corob.paperdata`, docs/model.md §8) that return
 pandas DataFrames or plain dicts, so that ``notebooks/04_paper_analysis.ipynb`` stays thin
 and its numbers are tested (``tests/test_paperstats.py``).  The definitions follow the
-authors' analysis script ``paper2_results1`` as MODEL sections 5, 6.3, 6.4 and 10 describe it:
+authors' analysis script ``paper2_results1`` as docs/model.md sections 5, 6.3, 6.4 and 10 describe it:
 
-* Upright (MODEL 6.3): height > 0.75 at I_DC = 0.5 and at I_DC = 1, and period > 0, from
+* Upright (docs/model.md §6.3): height > 0.75 at I_DC = 0.5 and at I_DC = 1, and period > 0, from
   ``cpg_{,short_}alldata_5runs_forward.txt``.
-* Gait (MODEL 6.3): :func:`corob.analysis.gait_labels` of (corrmax, corrind) at I_DC = 0.5.
-* Mixed model of F3 (MODEL 6.4): ``F3 ~ diffperiod + diffcorr + sumcorr + sumperiod`` with the
+* Gait (docs/model.md §6.3): :func:`corob.analysis.gait_labels` of (corrmax, corrind) at I_DC = 0.5.
+* Mixed model of F3 (docs/model.md §6.4): ``F3 ~ diffperiod + diffcorr + sumcorr + sumperiod`` with the
   evolution run (replicate) as random intercept; the predictors are defined once, in
   :func:`add_predictors`.
-* The morphology label swap (MODEL 10 item 2): ``labels="paper"`` reproduces the script's
+* The morphology label swap (docs/model.md §10 item 2): ``labels="paper"`` reproduces the script's
   swapped labels; ``labels="correct"`` (the default) is right, because the genome sets of
-  ``cpg_alldata`` are those of the normal robot's evolution runs (MODEL 8.3).
-* Filter score and period flexibility (MODEL 5, 6.4; Fig 5B): :func:`best_filter`,
+  ``cpg_alldata`` are those of the normal robot's evolution runs (docs/model.md §8.3).
+* Filter score and period flexibility (docs/model.md §5, 6.4; Fig 5B): :func:`best_filter`,
   :func:`period_flexibility`, :func:`champion_table`, :func:`filter_ols`.
 
 pandas and statsmodels belong to the ``notebooks`` extra: they are imported inside the
@@ -57,22 +57,22 @@ __all__ = [
     "corob_runs",
 ]
 
-#: The 17 values after each genome in ``cpg_*alldata*`` (MODEL 8.3); suffix 2: I_DC = 1, else 0.5.
+#: The 17 values after each genome in ``cpg_*alldata*`` (docs/model.md §8.3); suffix 2: I_DC = 1, else 0.5.
 ALLDATA_COLUMNS: tuple[str, ...] = (
     "F1", "F2", "F3", "F4", "dist", "dist2", "period", "period2", "height", "height2",
     "tilt", "tilt2", "corrmax", "corrmax2", "corrind", "corrind2", "run",
 )
 BODIES: tuple[str, ...] = ("normal", "short")
-#: Normalised height both constant-drive runs must exceed to count as upright (MODEL 6.3).
+#: Normalised height both constant-drive runs must exceed to count as upright (docs/model.md §6.3).
 UPRIGHT_HEIGHT = analysis.UPRIGHT_H
-#: The per-morphology (and pooled) mixed model of MODEL 6.4; groups = replicate.
+#: The per-morphology (and pooled) mixed model of docs/model.md §6.4; groups = replicate.
 MIXED_FORMULA = "F3 ~ diffperiod + diffcorr + sumcorr + sumperiod"
 #: The script's pooled model with morphology interactions (``short`` = 1 for the short robot).
 PAPER_MIXED_FORMULA = "F3 ~ (diffperiod + diffcorr + sumcorr + sumperiod) * short"
-#: Regressors of the Fig 5B OLS fit, in order (MODEL 6.4).
+#: Regressors of the Fig 5B OLS fit, in order (docs/model.md §6.4).
 OLS_TERMS: tuple[str, ...] = ("Intercept", "diffperiod", "diffcorr", "short", "corrmax")
 
-# Grid cells (MODEL 8.5): rows I_DC = 0, 0.05, ..., 1; column 4 is theta_C = 0.
+# Grid cells (docs/model.md §8.5): rows I_DC = 0, 0.05, ..., 1; column 4 is theta_C = 0.
 _ROW_I05, _ROW_I07, _COL_THETA0 = 10, 14, 4
 _DI = 0.2  # I_DC step between the two rows
 _FALLBACK_METHODS = ("powell", "nm")
@@ -93,7 +93,7 @@ def _check_body(body: str) -> None:
 
 
 # ---------------------------------------------------------------------------------------
-# CPG data, upright filter, gaits (MODEL 6.3, 8.3)
+# CPG data, upright filter, gaits (docs/model.md §6.3, 8.3)
 
 
 def add_predictors(df):
@@ -101,7 +101,7 @@ def add_predictors(df):
 
     diffperiod = period2 - period (s), sumperiod = period + period2 (s),
     diffcorr = corrmax2 - corrmax, sumcorr = corrmax + corrmax2, where suffix 2 is I_DC = 1
-    and no suffix I_DC = 0.5 (theta_C = 0.016).  These are the script's definitions (MODEL 6.4).
+    and no suffix I_DC = 0.5 (theta_C = 0.016).  These are the script's definitions (docs/model.md §6.4).
     """
     out = df.copy()
     out["diffperiod"] = out["period2"] - out["period"]
@@ -112,7 +112,7 @@ def add_predictors(df):
 
 
 def alldata_frame(body: str, tilt: str = "forward"):
-    """Every unique final CPG of one body's five runs, one row each (MODEL 8.3).
+    """Every unique final CPG of one body's five runs, one row each (docs/model.md §8.3).
 
     Columns: :data:`ALLDATA_COLUMNS` (``run`` as int 1..5), ``alleles`` (tuple of 32),
     ``body``, ``short`` (0/1), ``replicate`` (``'normal-1'`` .. ``'short-5'``: the two bodies'
@@ -139,12 +139,12 @@ def alldata_frame(body: str, tilt: str = "forward"):
 
 
 def upright_mask(df, threshold: float = UPRIGHT_HEIGHT):
-    """Boolean Series: height > threshold and height2 > threshold and period > 0 (MODEL 6.3)."""
+    """Boolean Series: height > threshold and height2 > threshold and period > 0 (docs/model.md §6.3)."""
     return (df["height"] > threshold) & (df["height2"] > threshold) & (df["period"] > 0)
 
 
 def swap_labels(df):
-    """The frame with morphology labels as ``paper2_results1`` assigned them (MODEL 10 item 2).
+    """The frame with morphology labels as ``paper2_results1`` assigned them (docs/model.md §10 item 2).
 
     The script read ``cpg_short_alldata`` as its "normal" file and ``cpg_alldata`` as its
     "short" one, so ``body``, ``short`` and ``replicate`` are exchanged; the data are not.
@@ -193,7 +193,7 @@ def gait_counts(df, by: str | None = "body", gait_col: str = "gait"):
 
 
 def label_evidence():
-    """Which body's evolution runs each ``cpg_*alldata`` file's genomes come from (MODEL 8.3).
+    """Which body's evolution runs each ``cpg_*alldata`` file's genomes come from (docs/model.md §8.3).
 
     Returns a DataFrame indexed by file (``cpg_alldata``, ``cpg_short_alldata``) with columns
     ``genomes`` (unique genomes in the file), ``in_normal_runs`` and ``in_short_runs`` (how many
@@ -217,7 +217,7 @@ def label_evidence():
 
 
 # ---------------------------------------------------------------------------------------
-# Mixed model of F3 (MODEL 6.4)
+# Mixed model of F3 (docs/model.md §6.4)
 
 
 def mixed_model(df, formula: str = MIXED_FORMULA, group: str = "replicate", reml: bool = True) -> dict:
@@ -272,11 +272,11 @@ def mixed_models(df) -> dict:
 
 
 # ---------------------------------------------------------------------------------------
-# Filters of the 38 champions (MODEL 5, 6.4, 8.6; Fig 5B)
+# Filters of the 38 champions (docs/model.md §5, 6.4, 8.6; Fig 5B)
 
 
 def period_flexibility(period_grid, *, no_period: float = 0.0) -> float:
-    """dT/dI_DC in s per unit drive: (T(I=0.7) - T(I=0.5)) / 0.2 at theta_C = 0 (MODEL 6.4).
+    """dT/dI_DC in s per unit drive: (T(I=0.7) - T(I=0.5)) / 0.2 at theta_C = 0 (docs/model.md §6.4).
 
     ``period_grid``: shape (21, 9), the grid of :func:`corob.genome.read_grid` (s).  Undoes a
     period jump between the two cells: a relative change below -0.4 means T(0.7) halved
@@ -298,13 +298,13 @@ def period_flexibility(period_grid, *, no_period: float = 0.0) -> float:
 
 
 def best_filter(records, min_height: float = UPRIGHT_HEIGHT) -> dict | None:
-    """The best filter of a ``_final3`` file by the rule of MODEL 5, or None.
+    """The best filter of a ``_final3`` file by the rule of docs/model.md §5, or None.
 
     ``records``: the file's records in file order (ascending by mean Q).  Walking from the
     end, the first record whose even columns (heights H_k) are all >= ``min_height`` wins.
     Returns ``{"rank_from_end", "alleles", "mean_q", "mean_h", "q", "h"}``: ``mean_q`` is the
     mean of its odd columns (Q over the 5 ratios).  Even/odd are 0-based; the columns carry
-    the median-chunk mix-up of MODEL 10 item 5, as the paper used them.
+    the median-chunk mix-up of docs/model.md §10 item 5, as the paper used them.
     """
     from corob.presets import best_filter_record
 
@@ -322,7 +322,7 @@ def _grid(c, measure: str) -> np.ndarray:
 
 
 def champion_table(*, no_period: float = 0.0):
-    """One row per champion (38, MODEL 8.6): grid measures at theta_C = 0 and the best filter.
+    """One row per champion (38, docs/model.md §8.6): grid measures at theta_C = 0 and the best filter.
 
     Columns: ``name``, ``body``, ``short``, ``run``, ``pick``, ``base_period_s`` (header T0),
     ``T05``/``T07`` (grid period at I_DC 0.5/0.7, s), ``diffperiod`` (dT/dI_DC, s, by
@@ -353,7 +353,7 @@ def champion_table(*, no_period: float = 0.0):
 
 
 def filter_ols(table) -> dict:
-    """OLS ``brainscore ~ 1 + diffperiod + diffcorr + short + corrmax`` (Fig 5B, MODEL 6.4).
+    """OLS ``brainscore ~ 1 + diffperiod + diffcorr + short + corrmax`` (Fig 5B, docs/model.md §6.4).
 
     Rows with a NaN in the score or a regressor are dropped (S3-1, which has no filter; and,
     with ``champion_table(no_period=nan)``, N2-4).  Returns ``{"n", "r2",

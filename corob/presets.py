@@ -228,10 +228,10 @@ def load_all() -> list[Preset]:
 
 
 def best_filter_record(records, min_height: float = UPRIGHT_H):
-    """The paper's best-filter rule (MODEL 5) on a ``_final3`` file's records; None if none qualifies.
+    """The paper's best-filter rule (docs/model.md §5) on a ``_final3`` file's records; None if none qualifies.
 
     Rows in ascending order of the mean of their odd columns; walking from the end, the first
-    whose even columns (the "heights", mixed by the reference's median-chunk bug, MODEL 10
+    whose even columns (the "heights", mixed by the reference's median-chunk bug, docs/model.md §10
     item 5) are all >= 0.75.  Its score is the mean of the odd columns.  Returns
     ``(rank_from_end, record)``.
     """
@@ -298,8 +298,8 @@ def build_paper_presets(out_dir, *, seed: int = 111, repeats: int = 5, names=Non
         paper = {"t0_s": c.base_period_s, "fitness": list(recorded[tuple(c.genome.alleles)]),
                  "brain_file": c.brain_file.name}
         filt = None
-        notes = ("The paper's champion and its best filter (MODEL 5 rule applied to _final3 as the paper did, "
-                 "although its columns mix H and Q, MODEL 10 item 5).")
+        notes = ("The paper's champion and its best filter (docs/model.md §5 rule applied to _final3 as the paper did, "
+                 "although its columns mix H and Q, docs/model.md §10 item 5).")
         if best is None:
             notes = "The paper's champion; no filter of its final3 file keeps every height >= 0.75, so it has none."
         else:

@@ -1,4 +1,4 @@
-"""Plain NumPy implementation of the CPG and filter step, written term by term from MODEL 1.2 and 3.
+"""Plain NumPy implementation of the CPG and filter step, written term by term from docs/model.md §1.2 and 3.
 
 It is the slow reference that the compiled kernels of ``corob.cpg`` are tested and
 benchmarked against; nothing in the library's hot paths uses it.
@@ -17,7 +17,7 @@ def _h(x):
 
 
 def cpg_step(p: CPGParams, u, v, i_dc, z):
-    """One Euler step of MODEL 1.2.  u, v (4, 3); z (4, 3) per-neuron input.  Returns (u, v)."""
+    """One Euler step of docs/model.md §1.2.  u, v (4, 3); z (4, 3) per-neuron input.  Returns (u, v)."""
     dt = units.DT_CU
     hu = _h(u)
     gate = 1.0 / (1.0 + np.exp(p.kappa * (u - p.u0)))
@@ -30,7 +30,7 @@ def cpg_step(p: CPGParams, u, v, i_dc, z):
 
 
 def filter_step(p: FilterParams, fu, fv, i_f):
-    """One Euler step of the filter (MODEL 3.1) with low-passed input ``i_f``.  Returns (fu, fv, out (4,))."""
+    """One Euler step of the filter (docs/model.md §3.1) with low-passed input ``i_f``.  Returns (fu, fv, out (4,))."""
     dt = units.DT_CU
     fh = _h(fu)
     gate = 1.0 / (1.0 + np.exp(p.kappa * (fu - p.u0)))

@@ -1,12 +1,12 @@
 """The robot: a CPG (and its filter) driving the MuJoCo body, one 0.1 s decision at a time.
 
-One decision (MODEL 2.2-2.4), in :meth:`Robot.frame`:
+One decision (docs/model.md §2.2-2.4), in :meth:`Robot.frame`:
 
-1. the observation at its start gives the tilt feedback into neurons A and B (MODEL 2.4);
+1. the observation at its start gives the tilt feedback into neurons A and B (docs/model.md §2.4);
 2. the CPG runs its 12 steps (with the filter and this decision's 12 stimulus samples);
 3. the change of h(u_A), h(u_B) over the decision becomes leg and knee targets
    (``2 ramp S0(2 amp (old - new)) + zero``, plus theta_C on the leg; 1 action unit = 90
-   degrees; no left/right sign flip, as the body is mirror-symmetric, MODEL 11.4);
+   degrees; no left/right sign flip, as the body is mirror-symmetric, docs/model.md §11.2 item 4);
 4. the targets move from the previous decision's to the new ones in ``interp_chunks`` equal
    steps across the decision's physics steps.
 
@@ -32,11 +32,11 @@ from corob.cpg import BURN_IN_STEPS, CPG, _run
 
 __all__ = ["Robot", "RAMP_FRAMES", "BURN_IN_STEPS"]
 
-#: Frames of the amplitude ramp at the start of a run (MODEL 2.2: ramp = j / 20).
+#: Frames of the amplitude ramp at the start of a run (docs/model.md §2.2: ramp = j / 20).
 RAMP_FRAMES = 20
 _RAD_PER_UNIT = units.RAD_PER_ACTION_UNIT  # frozen into the kernel like cpg._DT
 _DT_CU = units.DT_CU
-#: Signs of the tilt feedback per limb, CPG order (MODEL 2.4): R +1 on the left, F +1 on the hind limbs.
+#: Signs of the tilt feedback per limb, CPG order (docs/model.md §2.4): R +1 on the left, F +1 on the hind limbs.
 _R = np.array([1.0, -1.0, 1.0, -1.0])
 _F = np.array([1.0, 1.0, -1.0, -1.0])
 
@@ -52,7 +52,7 @@ def _decide(xmat, gains, u, v, cp, fu, fv, lp, fp, has_filter, idc, stim, fb, tr
     ``out_rad`` (8,) receives leg targets then knee targets, rad; ``cpg_dt`` the CPG's Euler step
     (dt / c, :mod:`corob.adaptive`).  Returns (side, front tilt).
     """
-    # Body z axis = column 2, x axis = column 0 of the row-major rotation (MODEL 2.4 in MuJoCo's frame).
+    # Body z axis = column 2, x axis = column 0 of the row-major rotation (docs/model.md §2.4 in MuJoCo's frame).
     top_x, top_y = xmat[2], xmat[5]
     front_x, front_y, front_z = xmat[0], xmat[3], xmat[6]
     side = top_x * front_y - top_y * front_x
@@ -122,7 +122,7 @@ class Robot:
 
     def reset(self, seed: int, filter_seed: int | None = None, *, burn_in_i_dc: float = 1.0,
               theta_c: float = 0.0, burn_in_steps: int = BURN_IN_STEPS) -> None:
-        """Seed the CPG (MODEL 11.3), burn it in (filter uncoupled, MODEL 11.5), stand the body in the genome's pose."""
+        """Seed the CPG (docs/model.md §11.1 item 3), burn it in (filter uncoupled, docs/model.md §11.1 item 5), stand the body in the genome's pose."""
         self.stepper = self.cpg.stepper(self.cpg.initial_state(seed, filter_seed))
         self.stepper.step(burn_in_steps, burn_in_i_dc, coupled=False)
         self.hip_rad, leg, knee = standing_pose(self.cpg.genome.body, theta_c)

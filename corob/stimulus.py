@@ -1,4 +1,4 @@
-"""Stimuli: impulse trains I_in and their causal low-pass I_f (MODEL section 3.3).
+"""Stimuli: impulse trains I_in and their causal low-pass I_f (docs/model.md §3.3).
 
 An impulse train is a per-CPG-step array holding 1 where an impulse falls and 0 elsewhere.
 The reference's periodic trains (period rounded to whole steps, seeded jitter, every n-th
@@ -34,7 +34,7 @@ def stimulus_period_steps(ratio: float, t0_s: float) -> int:
 
 
 def impulse_train(period_steps: int, n_steps: int, skip_every=4, jitter: float = 0.0, seed=None) -> np.ndarray:
-    """The reference's periodic impulse train (MODEL 3.3), shape (n_steps,), values 0 or 1.
+    """The reference's periodic impulse train (docs/model.md §3.3), shape (n_steps,), values 0 or 1.
 
     Impulses at 0, P, 2P, ... < n_steps, each moved by round(N(0, jitter * P)) steps (one
     vector draw from ``default_rng(seed)``, made even when jitter is 0; rounding half to
@@ -80,7 +80,7 @@ def onsets_to_train(onset_times_s, n_steps: int, *, start_s: float = 0.0) -> np.
 
 
 def lowpass(train, rate: float) -> np.ndarray:
-    """I_f of MODEL 3.3: I_f[n] = sum over impulses n_k <= n of 100 f exp(-f (n - n_k)), f = rate * 0.16.
+    """I_f of docs/model.md §3.3: I_f[n] = sum over impulses n_k <= n of 100 f exp(-f (n - n_k)), f = rate * 0.16.
 
     ``rate`` is the filter's Gamma (1/cu).  Each impulse jumps to 100 f and decays by exp(-f)
     a step; the impulse height 100 is included.  Causal: I_f[n] includes an impulse at n.

@@ -29,7 +29,7 @@ def oscillator(n_steps, period_steps, phases=(0.0, 0.0, 0.0, 0.0), offset=0.0, a
 
 
 def reference_period(u, start=0.33, mindelay=6, maxdelay=-1):
-    """The reference's period as MODEL 6.1 describes it, with np.correlate and its indexing."""
+    """The reference's period as docs/model.md §6.1 describes it, with np.correlate and its indexing."""
     z = SIGNS * (np.maximum(u[..., 0], 0) + 1j * np.maximum(u[..., 1], 0))
     n = z.shape[0]
     seg = z[round(n * start):]
@@ -139,7 +139,7 @@ def test_period_rejects_wrong_shape():
 # --- correlation and gait ------------------------------------------------------------
 
 # Physical phase per limb (LH, RH, LF, RF) in cycles; offset 1 keeps h(u_A) unrectified, so
-# that the flipped signals' correlations are +-1 exactly as MODEL 6.3 reasons.
+# that the flipped signals' correlations are +-1 exactly as docs/model.md §6.3 reasons.
 PHYSICAL = {
     "trot": (0.0, 0.5, 0.5, 0.0),   # diagonals together -> flipped LH-RH, LF-RF positive
     "bound": (0.0, 0.0, 0.5, 0.5),  # girdles together -> flipped LH-RF, RH-LF positive
@@ -233,7 +233,7 @@ def _read_alldata(name):
 
 
 def test_paper_gait_counts_of_upright_cpgs():
-    # MODEL 6.3: upright = height > 0.75 at both I_DC and period > 0; labels at I_DC = 0.5.
+    # docs/model.md §6.3: upright = height > 0.75 at both I_DC and period > 0; labels at I_DC = 0.5.
     rows = []
     for name, n_upright in [("cpg_alldata_5runs_forward.txt", 171),
                             ("cpg_short_alldata_5runs_forward.txt", 249)]:
@@ -357,7 +357,7 @@ def test_event_and_onset_times():
 
 def _skipped_onsets(n_beats, period_s, t0=0.0):
     on = t0 + np.arange(n_beats) * period_s
-    return np.delete(on, np.arange(0, n_beats, 4))  # every 4th from the first, as MODEL 3.3
+    return np.delete(on, np.arange(0, n_beats, 4))  # every 4th from the first, as docs/model.md §3.3
 
 
 def test_plv_locked_events_with_small_jitter_is_high():

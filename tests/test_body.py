@@ -16,7 +16,7 @@ from corob import body as B
 from corob import units
 from corob.genome import CPGGenome
 
-# A paper genome (MODEL 2.1's example followed by mid-range body alleles).
+# A paper genome (docs/model.md §2.1's example followed by mid-range body alleles).
 GENOME = [3, 9, 4, 1, 7, 7, 4, 4, 10, 10, 3, 10, 1, 1, 8, 2, 1, 10, 2, 10, 10, 9, 5, 5, 5, 5, 5, 5, 5, 8, 9, 4]
 
 
@@ -158,7 +158,7 @@ def test_theta_c_amplitudes():
 
 
 # --------------------------------------------------------------------------------------
-# Kinematics and sign conventions (MODEL 11.4)
+# Kinematics and sign conventions (docs/model.md §11.2 item 4)
 
 
 def test_numpy_kinematics_match_the_model(any_body):
@@ -244,7 +244,7 @@ def test_set_targets_writes_each_actuator_by_name(normal):
 
 
 # --------------------------------------------------------------------------------------
-# Tilt and heading (MODEL 2.4, translated from Unity's y-up, z-forward frame)
+# Tilt and heading (docs/model.md §2.4, translated from Unity's y-up, z-forward frame)
 
 
 def test_tilt_helpers_upright():
@@ -273,7 +273,7 @@ def test_nose_down_is_negative_front_tilt(normal):
 
 
 def test_tilt_magnitude_matches_the_reference_formula(normal):
-    """sqrt(sidetilt^2 + fronttilt^2) (MODEL 4) equals |n_top x z| for any orientation."""
+    """sqrt(sidetilt^2 + fronttilt^2) (docs/model.md §4) equals |n_top x z| for any orientation."""
     rng = np.random.default_rng(0)
     for _ in range(5):
         place_base(normal, quat_about(rng.normal(size=3), rng.uniform(0, 1.5)))
@@ -325,7 +325,7 @@ def test_paper_zero_poses_stand(any_body, hip, leg, knee):
     any_body.reset(rad(hip), rad(leg), rad(knee))
     trace = run_constant(any_body, 5.0)
     assert any_body.instability() is None
-    assert trace[:, 0].min() > 0.75  # "upright" as the paper counts it (MODEL 12)
+    assert trace[:, 0].min() > 0.75  # "upright" as the paper counts it (docs/model.md §12)
     assert trace[:, 1].max() < 0.15
 
 

@@ -26,7 +26,7 @@ N54 = [2, 7, 5, 2, 3, 3, 4, 4, 10, 10, 3, 3, 10, 8, 10, 10, 10, 10, 1, 4, 10, 8,
 S34 = [1, 10, 1, 2, 8, 5, 5, 3, 10, 10, 5, 9, 8, 8, 9, 6, 4, 9, 1, 2, 8, 8, 5, 9, 10, 7, 2, 10, 2, 1, 1, 2]
 N11_FILTER = [7, 2, 6, 4, 7, 9, 8, 3, 8, 5, 5, 4, 10, 2, 5, 6, 1, 3, 8, 5, 10, 3, 10, 6, 5, 5, 10, 7, 1, 9, 6,
               6, 10, 5, 4, 10, 9, 9, 5, 6, 7, 4, 10, 6, 9, 4, 8, 6, 9, 6, 9, 8, 3, 4, 1, 5, 6, 5, 10, 4, 8, 1]
-# In file order, with a duplicate: the true periods are the recorded T0 plus one (MODEL 8.7).
+# In file order, with a duplicate: the true periods are the recorded T0 plus one (docs/model.md §8.7).
 GENOMES = [N11, N54, N11, S34]
 PERIODS = [33, 27, 33, 52]
 KEYS = {"genome", "period_s", "period_steps", "corrmax", "corrind", "gait"}
@@ -38,7 +38,7 @@ def genome_str(g):
 
 @pytest.fixture
 def paper_format_file(tmp_path):
-    """Genome lines with fitness tuples, as the paper's files (MODEL 8)."""
+    """Genome lines with fitness tuples, as the paper's files (docs/model.md §8)."""
     p = tmp_path / "cpgs.txt"
     p.write_text("".join(f"{g}\n(1.0, 2.0, 3.0, 4.0)\n" for g in GENOMES))
     return p

@@ -1,8 +1,8 @@
 """Tests for corob.cpg: the compiled CPG + filter kernel against the plain NumPy step.
 
-The slow reference is ``corob.reference.run`` (MODEL 1.2, 3, written term by term); the
-seeded initial states are drawn again here by hand (MODEL 1.4, 11.3).  Networks are the
-paper's worked examples (MODEL 8.7) with their best filters, and random genomes.
+The slow reference is ``corob.reference.run`` (docs/model.md §1.2, 3, written term by term); the
+seeded initial states are drawn again here by hand (docs/model.md §1.4, 11.3).  Networks are the
+paper's worked examples (docs/model.md §8.7) with their best filters, and random genomes.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from corob import reference, stimulus
 from corob.cpg import CPG, CPGState, Stepper, run_batch
 from corob.genome import CPGGenome, FilterGenome, GenomeError
 
-# MODEL 8.7: (CPG genome, best filter genome, recorded T0 in steps).
+# docs/model.md §8.7: (CPG genome, best filter genome, recorded T0 in steps).
 EXAMPLES = {
     "N1-1": ([3, 9, 4, 1, 7, 7, 4, 4, 10, 10, 3, 10, 1, 1, 8, 2, 1, 10, 2, 10, 10, 9, 5, 7, 9, 8, 9, 9, 6, 8, 9, 1],
              [7, 2, 6, 4, 7, 9, 8, 3, 8, 5, 5, 4, 10, 2, 5, 6, 1, 3, 8, 5, 10, 3, 10, 6, 5, 5, 10, 7, 1, 9, 6, 6, 10,
@@ -57,7 +57,7 @@ def inputs():
     }
 
 
-# --- construction and seeded states (MODEL 1.4, 11.3) --------------------------------
+# --- construction and seeded states (docs/model.md §1.4, 11.3) --------------------------------
 
 
 def test_cpg_accepts_genomes_or_alleles():
@@ -499,7 +499,7 @@ def test_batch_refusals(population):
         run_batch([x[:31] for x in g], u, v, 10, 0.5)
 
 
-# --- the Stepper: in place, and uncoupled (the embodied burn-in, MODEL 11.5) -------------
+# --- the Stepper: in place, and uncoupled (the embodied burn-in, docs/model.md §11.1 item 5) -------------
 
 
 def test_stepper_in_place_equals_advance(inputs):
@@ -554,7 +554,7 @@ def test_uncoupled_then_coupled_continues(inputs):
 
 
 def test_diverging_networks_diverge_as_in_the_reference():
-    # Random genomes include unstable ones (MODEL 11.2: nothing clips them); the kernel must
+    # Random genomes include unstable ones (docs/model.md §11.1 item 2: nothing clips them); the kernel must
     # show the same blow-up as the NumPy step, not hide it.
     rng = np.random.default_rng(0)
     genomes = [rng.integers(1, 11, 32) for _ in range(40)]

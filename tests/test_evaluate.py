@@ -29,7 +29,7 @@ from corob.evaluate import (
 CHAMPS = {c.name: c for c in paperdata.champions()}
 N54 = CHAMPS["N5-4"].genome
 S34 = CHAMPS["S3-4"].genome
-# S3-4's filter of the paper's Fig 6 (MODEL 8.7).
+# S3-4's filter of the paper's Fig 6 (docs/model.md §8.7).
 S34_FILTER = [2, 5, 10, 5, 9, 8, 3, 9, 1, 6, 6, 1, 1, 2, 1, 6, 8, 8, 7, 8, 5, 5, 8, 3, 1, 7, 9, 9, 8, 9, 9, 8, 6, 7, 9,
               5, 3, 7, 10, 3, 2, 7, 10, 1, 6, 9, 6, 6, 8, 6, 9, 9, 9, 8, 5, 6, 4, 5, 5, 5, 6, 1]
 
@@ -159,7 +159,7 @@ def test_filter_evaluation_scores_h_t_out_and_q_per_ratio(short):
     t0 = CHAMPS["S3-4"].base_period_s + units.STEP_S  # corob's true-lag convention
     res = evaluate_filter(S34, S34_FILTER, short, t0_s=t0, ratios=(0.618, 1.618), frames=200)
     assert res.ratios == (0.618, 1.618) and len(res.runs) == 2
-    assert res.sigma0 == pytest.approx(0.0, abs=1e-9)  # MODEL 5: the best filters have sigma_0 = 0
+    assert res.sigma0 == pytest.approx(0.0, abs=1e-9)  # docs/model.md §5: the best filters have sigma_0 = 0
     for h, t, q in zip(res.height, res.t_out_s, res.q):
         assert h > 0.75
         assert t > 0

@@ -218,7 +218,7 @@ def test_ray_backend_gives_the_same_result_as_processes(straight, tmp_path):
 
 
 # --------------------------------------------------------------------------------------
-# F*_m on the paper's data (MODEL 8.4)
+# F*_m on the paper's data (docs/model.md §8.4)
 
 
 @pytest.mark.parametrize("body", ["normal", "short"])

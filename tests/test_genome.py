@@ -1,4 +1,4 @@
-"""Tests for corob.genome: the two genome codecs (MODEL 2, 3) and the genome-file reader (MODEL 8).
+"""Tests for corob.genome: the two genome codecs (docs/model.md §2, 3) and the genome-file reader (docs/model.md §8).
 
 The decoding tables are written out again here, independently of the library, and every
 decoded field is checked against them; the reader is run over all 410 of the paper's files.
@@ -19,12 +19,12 @@ from corob.genome import CPGGenome, FilterGenome, GenomeError
 
 PAPER = Path(corob.__file__).parent / "data" / "paper"
 
-# MODEL 2.1 and 8.7: N1-1, its decoded header, and its best filter (MODEL 3).
+# docs/model.md §2.1 and 8.7: N1-1, its decoded header, and its best filter (docs/model.md §3).
 N11 = [3, 9, 4, 1, 7, 7, 4, 4, 10, 10, 3, 10, 1, 1, 8, 2, 1, 10, 2, 10, 10, 9, 5, 7, 9, 8, 9, 9, 6, 8, 9, 1]
 N11_FILTER = [7, 2, 6, 4, 7, 9, 8, 3, 8, 5, 5, 4, 10, 2, 5, 6, 1, 3, 8, 5, 10, 3, 10, 6, 5, 5, 10, 7, 1, 9, 6,
               6, 10, 5, 4, 10, 9, 9, 5, 6, 7, 4, 10, 6, 9, 4, 8, 6, 9, 6, 9, 8, 3, 4, 1, 5, 6, 5, 10, 4, 8, 1]
 
-# The CPG table of MODEL 2, one row per decoded scalar: (accessor, allele, formula of p, range).
+# The CPG table of docs/model.md §2, one row per decoded scalar: (accessor, allele, formula of p, range).
 W2 = (lambda p: -2.2 + 2 * p, (-2.0, -0.2))
 W4 = (lambda p: -2.2 + 4 * p, (-1.8, 1.8))
 CPG_TABLE = [
@@ -58,7 +58,7 @@ CPG_TABLE = [
     (lambda g: g.body.hip_angle, 31, lambda p: -0.3 * p, (-0.3, -0.03)),
 ]
 
-# The filter table of MODEL 3 (scalars and gains; W and M are checked position by position below).
+# The filter table of docs/model.md §3 (scalars and gains; W and M are checked position by position below).
 FILTER_TABLE = [
     (lambda f: f.params.rate, 61, lambda p: 0.05 + 0.5 * p, (0.10, 0.55)),
     (lambda f: f.params.bias, 60, lambda p: 2.5 - 0.5 * p, (2.00, 2.45)),
@@ -67,11 +67,11 @@ FILTER_TABLE = [
 
 
 def off_diagonal_positions(n=6):
-    """Row-major (i, j), i != j: the order of the filter's W alleles (MODEL 3)."""
+    """Row-major (i, j), i != j: the order of the filter's W alleles (docs/model.md §3)."""
     return [(i, j) for i in range(n) for j in range(n) if i != j]
 
 
-# --- the CPG genome (MODEL 2) --------------------------------------------------------
+# --- the CPG genome (docs/model.md §2) --------------------------------------------------------
 
 
 def test_decoded_example_of_model_2_1():
@@ -90,7 +90,7 @@ def test_decoded_example_of_model_2_1():
 
 
 def test_decoded_body_of_the_example():
-    # Alleles 23..31 of N1-1 are 7, 9, 8, 9, 9, 6, 8, 9, 1 (MODEL 2 table, 2.3's fake-env check).
+    # Alleles 23..31 of N1-1 are 7, 9, 8, 9, 9, 6, 8, 9, 1 (docs/model.md §2 table, 2.3's fake-env check).
     b = CPGGenome.from_alleles(N11).body
     got = (b.q_a_side, b.q_a_front, b.q_b_side, b.q_b_front, b.knee_amp, b.leg_amp, b.knee_zero, b.leg_zero,
            b.hip_angle)
@@ -114,7 +114,7 @@ def test_table_covers_every_cpg_allele_and_every_matrix_entry():
 
 
 def test_inter_limb_matrix_is_fore_aft_symmetric():
-    # MODEL 2.1: swapping the hind and front pairs (0<->2, 1<->3) leaves adj unchanged.
+    # docs/model.md §2.1: swapping the hind and front pairs (0<->2, 1<->3) leaves adj unchanged.
     adj = CPGGenome.from_alleles(np.random.default_rng(9).integers(1, 11, 32)).cpg.inter
     perm = [2, 3, 0, 1]
     np.testing.assert_array_equal(adj[np.ix_(perm, perm)], adj)
@@ -146,7 +146,7 @@ def test_decoded_arrays_are_read_only():
             a[0] = 0.0
 
 
-# --- the filter genome (MODEL 3) -----------------------------------------------------
+# --- the filter genome (docs/model.md §3) -----------------------------------------------------
 
 
 def test_decoded_filter_example_of_model_3():
@@ -155,7 +155,7 @@ def test_decoded_filter_example_of_model_3():
     assert p.bias == pytest.approx(2.1)
     np.testing.assert_allclose(p.gains, [-0.2, 1.0, 0.0, 0.2, 0.0, -0.8], atol=1e-12)
     assert p.weights.shape == (6, 6) and p.output.shape == (4, 6)
-    # The fixed parameters of MODEL 3.
+    # The fixed parameters of docs/model.md §3.
     assert (p.a, p.b, p.gamma, p.kappa, p.u0, p.threshold) == (2.0, 0.3, 0.03, 4.0, 1.0, 0.15)
 
 
@@ -221,7 +221,7 @@ def test_all_decoded_filter_values_lie_in_the_code_ranges():
         assert np.all((p.output >= -8 - 1e-12) & (p.output <= 10 + 1e-12))
 
 
-# --- alleles: round trip and refusals (MODEL 11.1) ------------------------------------
+# --- alleles: round trip and refusals (docs/model.md §11.1 item 1) ------------------------------------
 
 
 @pytest.mark.parametrize("cls, alleles", [(CPGGenome, N11), (FilterGenome, N11_FILTER)])
@@ -273,7 +273,7 @@ def test_bad_allele_is_refused_naming_index_and_range(cls, n, bad, index):
     assert "1..10" in msg
 
 
-# --- the paper's files (MODEL 8) -----------------------------------------------------
+# --- the paper's files (docs/model.md §8) -----------------------------------------------------
 
 
 @pytest.fixture(scope="module")
@@ -311,7 +311,7 @@ def test_a_grid_is_not_a_genome_file():
 
 
 def test_grid_values(paper_files):
-    # MODEL 8.6: N1-1's header T0 (0.26667 s) is the notilt I_DC=0.5 cell [10, 4] of its period grid.
+    # docs/model.md §8.6: N1-1's header T0 (0.26667 s) is the notilt I_DC=0.5 cell [10, 4] of its period grid.
     assert paper_files["unity_run1_cpg1_period.txt"][10, 4] == pytest.approx(5.12 / 19.2)
     corrind = paper_files["unity_run1_cpg1_corrind.txt"]
     assert np.all(np.isin(corrind, [0, 1, 2, 3, 6, 7, 11]))
@@ -331,7 +331,7 @@ def test_cpg_evolution_files(paper_files):
         assert [row["gen"] for row in f.logbook] == list(range(200))
         assert all(row["evals"] == 168 for row in f.logbook[1:])
         assert all(len(row[k]) == 4 for row in f.logbook for k in ("std", "min", "avg", "max"))
-        # MODEL 7: the final population is sorted ascending by F4.
+        # docs/model.md §7: the final population is sorted ascending by F4.
         f4 = [r.fitness[3] for r in f.records]
         assert f4 == sorted(f4)
         # Genome lines after 1 header + 200 logbook lines, every other line.

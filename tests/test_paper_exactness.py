@@ -1,8 +1,8 @@
-"""corob against the paper's own numbers (MODEL 6, 8): periods, gaits and the worked examples.
+"""corob against the paper's own numbers (docs/model.md §6, 8): periods, gaits and the worked examples.
 
-The paper's periods were measured in Unity with a body, ours disembodied; MODEL 8.6 and the
+The paper's periods were measured in Unity with a body, ours disembodied; docs/model.md §8.6 and the
 data README say the walking period is almost always the CPG's own.  So these are thresholds
-on agreement, plus exact equality for the three worked examples of MODEL 8.7.
+on agreement, plus exact equality for the three worked examples of docs/model.md §8.7.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pytest
 from corob import analysis, paperdata, units
 from corob.disembodied import cpg_properties
 
-# MODEL 8.7: the worked examples and their recorded T0 (the reference's one-step-short lag).
+# docs/model.md §8.7: the worked examples and their recorded T0 (the reference's one-step-short lag).
 WORKED = {
     "N1-1": ([3, 9, 4, 1, 7, 7, 4, 4, 10, 10, 3, 10, 1, 1, 8, 2, 1, 10, 2, 10, 10, 9, 5, 7, 9, 8, 9, 9, 6, 8, 9, 1],
              5.12, 32),
@@ -23,7 +23,7 @@ WORKED = {
              8.16, 51),
 }
 
-# Tuple columns of cpg_*alldata_5runs_*.txt (MODEL 8.3).
+# Tuple columns of cpg_*alldata_5runs_*.txt (docs/model.md §8.3).
 PERIOD, PERIOD2, HEIGHT, HEIGHT2, CORRMAX, CORRIND = 6, 7, 8, 9, 12, 14
 
 
@@ -56,7 +56,7 @@ def test_worked_example_is_the_champion(champions, name):
 def test_disembodied_period_is_recorded_t0_plus_one(champions, worked_properties, name):
     _, _, t0_steps = WORKED[name]
     p = worked_properties[name]
-    assert p.period_steps == t0_steps + 1  # 32 -> 33, 26 -> 27, 51 -> 52: MODEL 6.1's off-by-one
+    assert p.period_steps == t0_steps + 1  # 32 -> 33, 26 -> 27, 51 -> 52: docs/model.md §6.1's off-by-one
     assert analysis.reference_period_steps(p.period_steps) == t0_steps
     assert p.period_s == pytest.approx(units.steps_to_s(t0_steps + 1))
     ref_s = units.steps_to_s(analysis.reference_period_steps(p.period_steps))
@@ -64,7 +64,7 @@ def test_disembodied_period_is_recorded_t0_plus_one(champions, worked_properties
 
 
 def test_most_champions_match_their_header_period(champions):
-    # 36 of 38 headers equal the notilt Unity period (MODEL 8.6); disembodied, 33 match exactly.
+    # 36 of 38 headers equal the notilt Unity period (docs/model.md §8.6); disembodied, 33 match exactly.
     names = sorted(champions)
     props = cpg_properties([champions[n].genome for n in names])
     match = [analysis.reference_period_steps(p.period_steps) == round(units.s_to_steps(champions[n].base_period_s))
@@ -91,7 +91,7 @@ def test_disembodied_periods_match_the_unity_periods(notilt_upright):
 
 
 def test_recorded_periods_are_whole_steps():
-    # MODEL 6.1: every recorded period is a multiple of 1/120 s.
+    # docs/model.md §6.1: every recorded period is a multiple of 1/120 s.
     for body in ("normal", "short"):
         periods = np.array([r.fitness[PERIOD] for r in paperdata.cpg_alldata(body, "notilt").records])
         np.testing.assert_allclose(periods / units.STEP_S, np.round(periods / units.STEP_S), atol=1e-6)

@@ -1,6 +1,6 @@
 """Tests for corob.paperstats: the paper's statistics reproduced from its shipped data.
 
-Counts and best-filter scores are the published ones (MODEL 6.3, 8.6, 10 item 2).  The model
+Counts and best-filter scores are the published ones (docs/model.md §6.3, 8.6, 10 item 2).  The model
 coefficients are pinned to what this code fits, so a change in the data path or the
 definitions shows up; their signs are checked against what the fits say in the notebook.
 """
@@ -20,7 +20,7 @@ pytest.importorskip("statsmodels")
 
 from corob import paperstats as ps  # noqa: E402
 
-# MODEL 8.6: best filter's mean Q over the 5 ratios (None: no filter with every H >= 0.75).
+# docs/model.md §8.6: best filter's mean Q over the 5 ratios (None: no filter with every H >= 0.75).
 BEST_MEAN_Q = {
     "N1-1": 0.754, "N1-2": 0.587, "N1-3": 0.588, "N1-4": 0.754, "N2-1": 0.684, "N2-2": 0.613, "N2-3": 0.487,
     "N2-4": 0.485, "N3-1": 0.733, "N3-2": 0.667, "N3-3": 0.562, "N4-1": 0.566, "N4-2": 0.606, "N4-3": 0.603,
@@ -29,7 +29,7 @@ BEST_MEAN_Q = {
     "S2-4": 0.681, "S3-1": None, "S3-2": 0.584, "S3-3": 0.601, "S3-4": 0.721, "S4-1": 0.633, "S4-2": 0.810,
     "S4-3": 0.575, "S5-1": 0.595, "S5-2": 0.745, "S5-3": 0.558, "S5-4": 0.847,
 }
-# MODEL 8.6: T0 in CPG steps from each brain file's header.
+# docs/model.md §8.6: T0 in CPG steps from each brain file's header.
 T0_STEPS = {
     "N1-1": 32, "N1-2": 45, "N1-3": 36, "N1-4": 31, "N2-1": 42, "N2-2": 45, "N2-3": 63, "N2-4": 57, "N3-1": 28,
     "N3-2": 25, "N3-3": 28, "N4-1": 38, "N4-2": 37, "N4-3": 28, "N4-4": 28, "N5-1": 27, "N5-2": 34, "N5-3": 26,
@@ -126,7 +126,7 @@ def test_gait_counts(upright):
     assert c.loc["all", ["walk", "trot", "pace", "bound"]].tolist() == [83, 310, 10, 17]
     assert c.loc["normal", ["walk", "trot", "pace", "bound"]].tolist() == [10, 151, 10, 0]
     assert c.loc["short", ["walk", "trot", "pace", "bound"]].tolist() == [73, 159, 0, 17]
-    # MODEL 10 item 2: short 29.3 % walk and 6.8 % bound; normal 5.8 % walk, 5.8 % pace, 0 % bound.
+    # docs/model.md §10 item 2: short 29.3 % walk and 6.8 % bound; normal 5.8 % walk, 5.8 % pace, 0 % bound.
     assert round(c.loc["short", "walk_%"], 1) == 29.3 and round(c.loc["short", "bound_%"], 1) == 6.8
     assert round(c.loc["normal", "walk_%"], 1) == 5.8 and round(c.loc["normal", "pace_%"], 1) == 5.8
     assert c.loc["normal", "bound_%"] == 0.0
@@ -261,7 +261,7 @@ def test_champion_grid_measures(champs):
     got = champs.set_index("name")
     steps = (got.base_period_s * 120).round().astype(int)  # 120 CPG steps per second
     assert steps.to_dict() == T0_STEPS
-    # MODEL 8.6: the header T0 equals grid cell [10, 4] for all but N2-4 and N4-4.
+    # docs/model.md §8.6: the header T0 equals grid cell [10, 4] for all but N2-4 and N4-4.
     differ = sorted(got.index[~np.isclose(got.base_period_s, got.T05)])
     assert differ == ["N2-4", "N4-4"]
     assert got.loc["N2-4", "diffperiod"] == 0.0 and got.loc["N2-4", "T05"] == 0.0

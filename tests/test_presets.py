@@ -22,11 +22,11 @@ def test_every_paper_champion_is_a_preset_with_its_best_filter():
         assert p.body == c.body and p.cpg.alleles == c.genome.alleles
         assert p.paper["t0_s"] == pytest.approx(c.base_period_s)
         if c.name == "S3-1":
-            assert p.filter is None and "no filter" in p.notes  # MODEL 5: none qualifies
+            assert p.filter is None and "no filter" in p.notes  # docs/model.md §5: none qualifies
         else:
             assert p.filter is not None
             assert p.paper["filter_mean_q"] == pytest.approx(np.mean(p.paper["filter_final3"][1::2]))
-    # S3-4's best filter is the paper's Fig 6 filter, the top row of its brain4_final3 file (MODEL 8.6).
+    # S3-4's best filter is the paper's Fig 6 filter, the top row of its brain4_final3 file (docs/model.md §8.6).
     top = paperdata.path("unityshort_run3_brain4_final3.txt")
     from corob.genome import read_genome_file
 
@@ -90,7 +90,7 @@ def test_the_default_preset_is_upright_keeps_its_gait_and_has_the_best_mean_q():
     assert default.name in [p.name for p in ok]
     assert default.filter_scores["mean_Q"] == max(p.filter_scores["mean_Q"] for p in ok)
     assert default.filter_scores["mean_Q"] >= 0.8
-    # Filters that win Q by silencing the gait exist among the paper's (MODEL 5's Q cannot tell).
+    # Filters that win Q by silencing the gait exist among the paper's (docs/model.md §5's Q cannot tell).
     silencers = [p for p in rows if p.filter_scores and min(p.filter_scores["swing_ratio"]) < 0.5]
     assert max(p.filter_scores["mean_Q"] for p in silencers) > 0.8
 

@@ -1,4 +1,4 @@
-"""Tests for corob.stimulus: impulse trains and the low-pass of MODEL 3.3.
+"""Tests for corob.stimulus: impulse trains and the low-pass of docs/model.md §3.3.
 
 Each function is compared with a slow, independent implementation written here from the
 spec (a Python loop over list positions, an explicit sum over impulses).
@@ -22,7 +22,7 @@ N11_FILTER = [7, 2, 6, 4, 7, 9, 8, 3, 8, 5, 5, 4, 10, 2, 5, 6, 1, 3, 8, 5, 10, 3
 
 
 def reference_train(period, n, skip_every=4, sdev=0.0, seed=None):
-    """MODEL 3.3 step by step: schedule, jitter (one vector draw), delete out of range, set, skip."""
+    """docs/model.md §3.3 step by step: schedule, jitter (one vector draw), delete out of range, set, skip."""
     scheduled = list(range(0, n, period))
     noise = np.random.default_rng(seed).normal(0.0, sdev * period, len(scheduled))
     moved = [k + int(round(float(e))) for k, e in zip(scheduled, noise)]  # Python round: half to even
@@ -83,7 +83,7 @@ def test_jitter_moves_impulses():
 
 
 def test_a_first_impulse_jittered_below_zero_is_dropped_and_shifts_the_skips():
-    # Find a seed whose first draw moves impulse 0 below zero (MODEL 3.3's shifted skip pattern).
+    # Find a seed whose first draw moves impulse 0 below zero (docs/model.md §3.3's shifted skip pattern).
     period, sdev = 20, 0.2
     for seed in range(1000):
         if round(np.random.default_rng(seed).normal(0.0, sdev * period, 1)[0]) < 0:
@@ -145,7 +145,7 @@ def test_non_numeric_jitter_is_a_value_error(jitter):
 
 
 def test_stimulus_period_steps():
-    # MODEL 3.3: P = round(ratio * 19.2 * T0_s / 0.16); N1-1's T0 = 32 steps.
+    # docs/model.md §3.3: P = round(ratio * 19.2 * T0_s / 0.16); N1-1's T0 = 32 steps.
     t0 = 5.12 / 19.2
     assert stimulus_period_steps(1.0, t0) == 32
     assert stimulus_period_steps(0.618, t0) == round(0.618 * 32)
@@ -253,7 +253,7 @@ def test_lowpass_refuses_a_2d_train():
 
 @pytest.mark.parametrize("filter_alleles", [N11_FILTER, [10] * 62])
 def test_cpg_internal_lowpass_equals_lowpass(filter_alleles):
-    # CPGState.lowpass after k steps is I_f of step k - 1 (MODEL 3.3), whatever the filter.
+    # CPGState.lowpass after k steps is I_f of step k - 1 (docs/model.md §3.3), whatever the filter.
     net = CPG(N11, filter_alleles)
     rate = FilterGenome.from_alleles(filter_alleles).params.rate
     train = impulse_train(26, 400, jitter=0.02, seed=3)

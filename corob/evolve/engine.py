@@ -1,6 +1,6 @@
-"""NSGA-III evolution of CPGs and filters (MODEL 4, 5, 7), reproducible, resumable, parallel.
+"""NSGA-III evolution of CPGs and filters (docs/model.md §4, 5, 7), reproducible, resumable, parallel.
 
-The loop is the paper's (MODEL 7): the whole population is cloned in order, neighbours
+The loop is the paper's (docs/model.md §7): the whole population is cloned in order, neighbours
 (1, 2), (3, 4), ... are crossed with probability ``cxpb`` (two-point), every child is
 mutated (uniform integer, per-allele ``indpb``) and re-evaluated, and DEAP's ``selNSGA3``
 keeps ``pop`` of parents + children.  Survivors keep their fitness.
@@ -57,7 +57,7 @@ class EvolutionError(UserError):
 class EvolutionConfig:
     """Everything that defines a run; stored in ``config.json`` beside the checkpoint.
 
-    Defaults are the paper's (MODEL 7).  ``stage`` is ``cpg`` (4 objectives: F1..F4,
+    Defaults are the paper's (docs/model.md §7).  ``stage`` is ``cpg`` (4 objectives: F1..F4,
     median of ``repeats``) or ``filter`` (3 objectives: H_k Q_k at ``ratios`` for the CPG
     ``cpg``, noise-free for the first ``noise_free_generations`` then ``jitter``).
     ``surrogate='disembodied'`` scores filters on the disembodied CPG (H = 1).
@@ -115,7 +115,7 @@ class EvolutionConfig:
 
     @classmethod
     def paper_filter(cls, **kw) -> "EvolutionConfig":
-        """The paper's filter-stage settings (MODEL 7): 92 individuals, 12 partitions, 150 generations, cxpb 1."""
+        """The paper's filter-stage settings (docs/model.md §7): 92 individuals, 12 partitions, 150 generations, cxpb 1."""
         base_kw = dict(stage="filter", pop=92, partitions=12, generations=150, cxpb=1.0, repeats=1)
         base_kw.update(kw)
         return cls(**base_kw)
@@ -197,7 +197,7 @@ def mutate_uniform_int(g: list, indpb: float, rng: np.random.Generator) -> None:
 
 
 def vary(parents: list, cxpb: float, indpb: float, rng: np.random.Generator) -> list:
-    """DEAP's varAnd with mutpb = 1 (MODEL 7): clones crossed in neighbour pairs, all mutated."""
+    """DEAP's varAnd with mutpb = 1 (docs/model.md §7): clones crossed in neighbour pairs, all mutated."""
     kids = [list(p) for p in parents]
     for i in range(1, len(kids), 2):
         if rng.random() < cxpb:

@@ -1,13 +1,13 @@
-"""After a run: the final re-evaluation of its unique genomes, and the picks (MODEL 4, 5, 8.4).
+"""After a run: the final re-evaluation of its unique genomes, and the picks (docs/model.md §4, 5, 8.4).
 
 Fitness found during evolution is a single noisy draw that NSGA-III rewards for being lucky
-(MODEL 10 item 13); the re-evaluation scores every unique member again with fixed seeds
+(docs/model.md §10 item 13); the re-evaluation scores every unique member again with fixed seeds
 (``seed, seed + 1, ...``, median of ``repeats``) before anything is chosen from it.
 
 * CPG runs: F1..F4, median of 15; then the F*_m picks.
-* Filter runs: H and Q kept apart (MODEL 11, do differently 2) at the five final ratios,
+* Filter runs: H and Q kept apart (docs/model.md §11.2 item 2) at the five final ratios,
   median of 5; the best filter is the one with the highest mean Q whose H is at least
-  0.75 at every ratio (MODEL 5) and whose gait keeps at least half its free swing under the
+  0.75 at every ratio (docs/model.md §5) and whose gait keeps at least half its free swing under the
   beats at every ratio (corob: a filter that silences the CPG scores Q = 1 on the ripple).
 """
 

@@ -1,4 +1,4 @@
-"""Picking CPGs from a final population: the F*_m rule of the paper (MODEL 8.4).
+"""Picking CPGs from a final population: the F*_m rule of the paper (docs/model.md §8.4).
 
 For each objective m, the pick maximises sum_k F_k + z F_m over the unique genomes whose
 objectives are all non-negative; z = 0, 1, 2, ... grows until the four picks differ (at
