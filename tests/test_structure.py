@@ -1,0 +1,294 @@
+"""The source tree's structure, read with ``ast``: layers, no import cycles, no private names across modules.
+
+These read the real files of ``corob/`` and ``app/`` (no imports are executed), so a new module
+or a new import is checked the moment it is written.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: corob's layers, lowest first (the list in corob/__init__.py's docstring): a module may import
+#: only from its own layer and those before it.
+LAYERS = [
+    ("foundations", {"units", "errors", "checks"}),
+    ("model", {"genome", "neuron", "filter", "cpg", "stimulus", "reference"}),
+    ("paper data", {"paperdata"}),
+    ("measures", {"analysis", "disembodied"}),
+    ("simulation", {"body", "robot", "evaluate", "video", "adaptive", "tempo", "sonify", "duet"}),
+    ("store", {"presets"}),
+    ("evolution", {"evolve"}),
+    ("paper analyses", {"paperstats"}),
+    ("command line", {"cli"}),
+]
+
+
+#: Known departures, each to be removed when fixed (the tests fail if one is fixed and still listed):
+#: the compiled CPG kernel is still private while the robot's decision kernel calls it, and the
+#: preset store still holds the pipelines that build presets by evolution (issue 13 left both).
+KNOWN_PRIVATE = {"corob/robot.py: from corob.cpg import _run", "corob/duet.py: from corob.body import _look_at_xyaxes"}
+KNOWN_UPWARD = {"corob.presets imports corob.evolve", "corob.presets imports corob.evolve.engine",
+                "corob.presets imports corob.evolve.final"}
+
+
+def _modules(package: str) -> dict[str, Path]:
+    """Dotted module name -> file, for every .py file of a package folder."""
+    out = {}
+    for p in sorted((ROOT / package).rglob("*.py")):
+        rel = p.relative_to(ROOT).with_suffix("")
+        parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+        out[".".join(parts)] = p
+    return out
+
+
+def _is_package(name: str, files: dict[str, Path]) -> bool:
+    return files[name].name == "__init__.py"
+
+
+def _imports(name: str, path: Path, files: dict[str, Path]):
+    """(imported module, imported names, line) for every import of a module, relative ones resolved.
+
+    Imports under ``if TYPE_CHECKING:`` are left out: they never run.
+    """
+    tree = ast.parse(path.read_text(), filename=str(path))
+    skip = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            skip.update(id(n) for b in node.body for n in ast.walk(b))
+    pkg = name if _is_package(name, files) else name.rpartition(".")[0]
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield a.name, (), node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg.split(".")
+                base = base[:len(base) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            names = tuple(a.name for a in node.names)
+            # "from corob import analysis" imports the module corob.analysis
+            subs = [f"{mod}.{n}" for n in names if f"{mod}.{n}" in files]
+            if subs:
+                for s in subs:
+                    yield s, (), node.lineno
+                rest = tuple(n for n in names if f"{mod}.{n}" not in files)
+                if rest:
+                    yield mod, rest, node.lineno
+            else:
+                yield mod, names, node.lineno
+
+
+def _graph(files):
+    """Module -> set of the tree's modules it imports (a package import counts as its __init__)."""
+    g = {m: set() for m in files}
+    for m, p in files.items():
+        for target, _, _ in _imports(m, p, files):
+            t = target
+            while t and t not in files:
+                t = t.rpartition(".")[0]
+            if t and t != m and not m.startswith(t + "."):  # a submodule importing its own package's __init__
+                g[m].add(t)
+    return g
+
+
+CORE = _modules("corob")
+APP = _modules("app")
+ALL = {**CORE, **APP}
+
+
+def _cycles(g):
+    """Every strongly connected component with more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+    counter = [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in g[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in g:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_structure_checks_see_the_tree():
+    assert {"corob.cpg", "corob.evolve.engine", "corob.evolve", "app.session"} <= set(ALL)
+    g = _graph(ALL)
+    assert "corob.cpg" in g["corob.robot"] and "corob.body" in g["corob.robot"]
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_no_import_cycles():
+    """Including imports inside functions: a lazy import hides a cycle, it does not remove it."""
+    cycles = _cycles(_graph(ALL))
+    assert not cycles, cycles
+
+
+def test_no_private_names_imported_across_modules():
+    bad = []
+    for m, p in ALL.items():
+        for target, names, line in _imports(m, p, ALL):
+            if target == m:
+                continue
+            for n in names:
+                if n.startswith("_") and not n.startswith("__"):
+                    bad.append(f"{p.relative_to(ROOT)}: from {target} import {n}")
+        # module._private through an imported module: "from corob import cpg" then cpg._run
+        tree = ast.parse(p.read_text())
+        aliases = {}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                for a in node.names:
+                    if f"{node.module}.{a.name}" in ALL:
+                        aliases[a.asname or a.name] = f"{node.module}.{a.name}"
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name in ALL:
+                        aliases[a.asname or a.name.split(".")[0]] = a.name
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases
+                    and aliases[node.value.id] != m and node.attr.startswith("_") and not node.attr.startswith("__")):
+                bad.append(f"{p.relative_to(ROOT)}: {node.value.id}.{node.attr}")
+    assert set(bad) - KNOWN_PRIVATE == set(), "\n".join(sorted(set(bad) - KNOWN_PRIVATE))
+    assert KNOWN_PRIVATE <= set(bad), f"fixed, remove from KNOWN_PRIVATE: {sorted(KNOWN_PRIVATE - set(bad))}"
+
+
+def _top(name: str) -> str:
+    """corob.evolve.engine -> evolve; corob.cpg -> cpg."""
+    parts = name.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+def test_the_core_never_imports_the_app():
+    bad = [f"{m} imports {t}" for m, ts in _graph(ALL).items() if m.startswith("corob") for t in ts
+           if t.startswith("app")]
+    assert not bad, "\n".join(bad)
+
+
+def test_every_core_module_has_a_layer_and_imports_only_downward():
+    layer_of = {mod: i for i, (_, mods) in enumerate(LAYERS) for mod in mods}
+    missing = sorted({_top(m) for m in CORE if _top(m) and _top(m) not in layer_of})
+    assert missing == [], f"add these modules to a layer in corob/__init__.py and tests/test_structure.py: {missing}"
+    bad = []
+    for m, targets in _graph(CORE).items():
+        if not _top(m):
+            continue
+        for t in targets:
+            if _top(t) and layer_of[_top(t)] > layer_of[_top(m)]:
+                bad.append(f"{m} imports {t}")
+    assert set(bad) - KNOWN_UPWARD == set(), "\n".join(sorted(set(bad) - KNOWN_UPWARD))
+    assert KNOWN_UPWARD <= set(bad), f"fixed, remove from KNOWN_UPWARD: {sorted(KNOWN_UPWARD - set(bad))}"
+
+
+@pytest.mark.parametrize("package", ["corob", "corob.evolve", "app"])
+def test_each_package_says_what_it_exports(package):
+    init = ALL[package]
+    tree = ast.parse(init.read_text())
+    names = [t.id for n in tree.body if isinstance(n, ast.Assign) for t in n.targets if isinstance(t, ast.Name)]
+    assert "__all__" in names and ast.get_docstring(tree)
+
+
+# --- every reference to the model description resolves --------------------------------------
+
+MODEL_DOC = ROOT / "docs" / "model.md"
+#: Where users and readers meet references: code and its command output, tests, presets, notebooks.
+REFERENCE_FOLDERS = ("corob", "app", "tests", "presets", "notebooks", "benchmarks")
+
+
+def _doc_index():
+    """Section numbers of docs/model.md ("4", "6.3") and the numbered items of each ({"10": {1, ..., 15}})."""
+    import re
+
+    sections, items, current = set(), {}, None
+    for line in MODEL_DOC.read_text().splitlines():
+        m = re.match(r"#{2,3} (\d+(?:\.\d+)?)\.? ", line)
+        if m:
+            current = m.group(1)
+            sections.add(current)
+            continue
+        m = re.match(r"(\d+)\. ", line)
+        if m and current is not None:
+            items.setdefault(current, set()).add(int(m.group(1)))
+    return sections, items
+
+
+def _reference_files():
+    files = [ROOT / "README.md"]
+    for folder in REFERENCE_FOLDERS:
+        for p in sorted((ROOT / folder).rglob("*")):
+            if p.is_file() and not p.is_symlink() and p.suffix in (".py", ".md", ".json", ".ipynb") \
+                    and "__pycache__" not in p.parts and "data/presets" not in p.as_posix():
+                files.append(p)
+    return files
+
+
+def test_the_model_doc_has_every_section_the_code_cites():
+    sections, items = _doc_index()
+    assert {str(n) for n in range(1, 13)} <= sections and {"1.2", "6.3", "8.6", "11.1", "11.2"} <= sections
+    assert items["10"] == set(range(1, 16)) and items["11.1"] == set(range(1, 9)) == items["11.2"]
+
+
+def test_every_model_reference_resolves_to_a_section_and_item_of_the_shipped_doc():
+    import re
+
+    sections, items = _doc_index()
+    ref = re.compile(r"model\.md §(\d+(?:\.\d+)?)(?:,? items? (\d+)(?: and (\d+))?)?"
+                     r"|model\.md sections ((?:\d+(?:\.\d+)?(?:, | and )?)+)"
+                     r"|, §(\d+(?:\.\d+)?)(?: item (\d+))?")
+    bad, seen = [], 0
+    for p in _reference_files():
+        text = p.read_text(encoding="utf-8", errors="replace")
+        rel = p.relative_to(ROOT)
+        for line_no, line in enumerate(text.splitlines(), 1):
+            if re.search(r"\bMODEL[ .]?(\d|md|section)", line):
+                bad.append(f"{rel}:{line_no}: an old MODEL reference")
+            for m in ref.finditer(line):
+                seen += 1
+                if m.group(4):
+                    for sec in re.findall(r"\d+(?:\.\d+)?", m.group(4)):
+                        if sec not in sections:
+                            bad.append(f"{rel}:{line_no}: no section {sec}")
+                    continue
+                sec = m.group(1) or m.group(5)
+                its = [int(x) for x in (m.group(2), m.group(3), m.group(6)) if x]
+                if sec not in sections:
+                    bad.append(f"{rel}:{line_no}: no section {sec}")
+                for k in its:
+                    if k not in items.get(sec, ()):
+                        bad.append(f"{rel}:{line_no}: no item {k} in section {sec}")
+    assert seen > 200
+    assert not bad, "\n".join(bad)
+
+
+def test_the_package_ships_the_model_doc():
+    import importlib.resources
+
+    shipped = Path(importlib.resources.files("corob") / "data" / "model.md")
+    assert shipped.read_text() == MODEL_DOC.read_text()
