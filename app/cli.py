@@ -1,4 +1,4 @@
-"""The ``corob`` console command: the core's subcommands plus the app's ``play``.
+"""The ``corob`` console command: the core's subcommands plus the app's ``play`` and ``onsets``.
 
 The core library's CLI (``corob.cli``) never imports the app; this entry point adds the
 app's commands to it, so ``corob play`` and ``corob evaluate`` are one command line.
@@ -14,9 +14,9 @@ __all__ = ["main"]
 
 
 def build_parser():
-    from . import play
+    from . import onsets_cli, play
 
-    return core_cli.build_parser(extra_commands=(play.add_parser,))
+    return core_cli.build_parser(extra_commands=(play.add_parser, onsets_cli.add_parser))
 
 
 def main(argv=None) -> int:

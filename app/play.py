@@ -1,8 +1,11 @@
 """``corob play``: a champion, an input, the robot in a window (or headless), everything in Rerun.
 
 Inputs (``--input``): ``keyboard`` (space bar in the viewer, or in the terminal), ``mic``
-(``mic:DEVICE`` for a given one), an audio file path, or ``metronome[:BPM[:PATTERN]]``
-(``metronome`` alone plays at the preset's natural period / 0.8, see ``app.metronome``).
+(``mic:DEVICE`` for a given one), an audio file path, a MIDI file (``FILE.mid``), a MIDI input
+(``midi[:PORT]``), or ``metronome[:BPM[:PATTERN]]`` (``metronome`` alone plays at the preset's
+natural period / 0.8, see ``app.metronome``).  ``--events`` picks what an audio input hands
+the robot: its beats (the default: a song's beat, not its every note) or its onsets; a MIDI
+file's default is its notes.  ``--list-inputs`` lists the audio and MIDI devices.
 """
 
 from __future__ import annotations
@@ -13,7 +16,9 @@ from pathlib import Path
 from corob import checks
 from corob.errors import UserError
 
-__all__ = ["add_parser", "run"]
+from .onsets import EVENT_CHOICES, INPUT_CHOICES
+
+__all__ = ["add_parser", "run", "list_inputs"]
 
 DEFAULT_RRD = "corob-play.rrd"
 #: The default metronome: beats at 1.25 x the robot's natural period (the paper's Fig 6 slower case).
@@ -31,8 +36,12 @@ def add_parser(sub) -> None:
     p.add_argument("--filter", help="its filter genome (62 alleles)")
     p.add_argument("--body", default=None, help="normal or short (default: the preset's)")
     p.add_argument("--input", default="metronome",
-                   help="keyboard | mic[:DEVICE] | FILE | metronome[:BPM[:PATTERN]] (default: metronome); "
-                        "keyboard and mic need real time: a window, or --headless --realtime")
+                   help="keyboard | mic[:DEVICE] | FILE (audio) | FILE.mid | midi[:PORT] | metronome[:BPM[:PATTERN]] "
+                        "(default: metronome); keyboard, mic and midi need real time: a window, or --headless --realtime")
+    p.add_argument("--events", default=None, choices=EVENT_CHOICES,
+                   help="what an audio input (FILE, mic) or a MIDI file hands the robot: its beats or its onsets "
+                        "(default: beats for audio, the notes' onsets for a MIDI file)")
+    p.add_argument("--list-inputs", action="store_true", help="list the audio and MIDI input devices and exit")
     p.add_argument("--headless", action="store_true", help="no window, no sound: write the .rrd (auto without a display)")
     p.add_argument("--sound", default=None, metavar="WHAT",
                    help="both | beats | steps | off: the metronome's beats and the robot's footsteps (one pitch per "
@@ -76,8 +85,29 @@ def _robot_spec(args):
     return [(q.name, q.cpg, q.filter, args.body or q.body, q.t0_s) for q in order]
 
 
-def _source(text: str, t0_s: float | None, seed: int, *, headless: bool):
-    """The onset source named by ``--input``."""
+def _source(text: str, t0_s: float | None, seed: int, *, headless: bool, events: str | None = None):
+    """The onset source named by ``--input`` (``events``: ``--events``, None for the default)."""
+    audio = text == "mic" or text.startswith("mic:") or not (
+        text in ("keyboard", "midi") or text.startswith(("midi:", "metronome")) or _is_midi_file(text))
+    if events is not None and not (audio or _is_midi_file(text)):
+        raise PlayError(f"--events is for audio inputs (FILE, mic) and MIDI files, not --input {text!r}")
+    if text == "midi" or text.startswith("midi:"):
+        from .midi import MidiError, MidiInputSource
+
+        try:
+            return MidiInputSource(text.split(":", 1)[1] if ":" in text else None)
+        except MidiError as e:
+            raise PlayError(str(e)) from None
+    if _is_midi_file(text):
+        from .midi import MidiError, MidiFileSource
+
+        if not Path(text).exists():
+            raise PlayError(f"--input {text!r}: no such MIDI file")
+        try:
+            return MidiFileSource(text, events=events or "onsets")
+        except MidiError as e:
+            raise PlayError(str(e)) from None
+    events = events or "beats"
     if text == "keyboard":
         from app.keyboard import TapSource
 
@@ -87,7 +117,7 @@ def _source(text: str, t0_s: float | None, seed: int, *, headless: bool):
 
         dev = text.split(":", 1)[1] if ":" in text else None
         try:
-            return MicrophoneSource(device=int(dev) if dev and dev.isdigit() else dev)
+            return MicrophoneSource(device=int(dev) if dev and dev.isdigit() else dev, events=events)
         except AudioInputError as e:
             raise PlayError(str(e)) from None
     if text == "metronome" or text.startswith("metronome:"):
@@ -107,12 +137,23 @@ def _source(text: str, t0_s: float | None, seed: int, *, headless: bool):
 
     path = Path(text)
     if not path.exists():
-        raise PlayError(f"--input {text!r}: no such file; valid inputs: keyboard, mic[:DEVICE], FILE, "
-                        "metronome[:BPM[:PATTERN]]")
+        raise PlayError(f"--input {text!r}: no such file; valid inputs: {INPUT_CHOICES}")
     try:
-        return FileSource(path, play=not headless)
+        return FileSource(path, play=not headless, events=events)
     except AudioFileError as e:
         raise PlayError(str(e)) from None
+
+
+def _is_midi_file(text: str) -> bool:
+    return text.lower().endswith((".mid", ".midi"))
+
+
+def list_inputs() -> str:
+    """The audio devices and MIDI input ports, for ``--list-inputs``."""
+    from .audio import list_devices
+    from .midi import list_midi_inputs
+
+    return f"{list_devices()}\n{list_midi_inputs()}\nOther --input choices: {INPUT_CHOICES}"
 
 
 class _Windowed:
@@ -179,6 +220,9 @@ def _check_wav(text):
 
 
 def run(args) -> int:
+    if args.list_inputs:
+        print(list_inputs())
+        return 0
     from corob import units
     from corob.body import Body
     from corob.robot import Robot
@@ -218,9 +262,9 @@ def run(args) -> int:
     except ValueError as e:
         raise PlayError(str(e)) from None
     robot = Robot(cpg, body, filt)
-    if headless and not args.realtime and (args.input == "keyboard" or args.input.startswith("mic")):
+    if headless and not args.realtime and (args.input in ("keyboard", "midi") or args.input.startswith(("mic", "midi:"))):
         raise PlayError(f"--input {args.input} needs real time: a window, or --headless --realtime")
-    source = _source(args.input, t0, args.seed, headless=headless)
+    source = _source(args.input, t0, args.seed, headless=headless, events=args.events)
     if args.stim_window:
         source = _Windowed(source, *args.stim_window)
     duration = args.duration if args.duration is not None else (20.0 if headless else None)

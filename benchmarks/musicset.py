@@ -270,6 +270,22 @@ def _pieces():
     ]
 
 
+def pop_groove(cache: Path, bpm: float, bars: int = 8) -> Piece:
+    """The pop groove (drums, bass, piano) at ``bpm``, rendered into ``cache`` (once)."""
+    why = missing()
+    if why:
+        raise RuntimeError(why)
+    cache = Path(cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    name = f"pop{bpm:g}"
+    mid, wav = cache / f"{name}.mid", cache / f"{name}.wav"
+    if not wav.exists():
+        _write_midi(mid, _drums(bars) + _bass(bars) + _chords(bars), [(0, bpm)], end_beat=4 * bars + 2)
+        _render(mid, wav, 0.4)
+    on, beats = midi_truth(mid)
+    return Piece(name, f"drums, bass, piano, {bpm:g} bpm", True, True, tuple(on), tuple(beats), wav.name)
+
+
 def build(cache: Path) -> list[Piece]:
     """Make the set in ``cache`` (once) and return its pieces.  Raises RuntimeError with the
     reason when a tool is missing (see :func:`missing`)."""
