@@ -468,7 +468,7 @@ class Session:
         for s in self.sinks:
             s.frame(rec, self.scores, body)
         self.frame_times.append(time.perf_counter() - c0)
-        if not self.robot.sound():
+        if not self.robot.numerically_sound():
             reason = body.instability() or "the body left the floor or the state diverged"
             self.event(f"simulation unstable ({reason}); resetting", "ERROR")
             self._reset_in_place()

@@ -26,8 +26,9 @@ Frames and signs (docs/model.md §11.2 items 4 and 5), stated once here:
 
 Control rate against physics rate: one 0.1 s decision is ``Body.substeps`` physics steps
 (checked to be a whole number).  The controller (:class:`corob.robot.Robot`) runs its 12 CPG
-steps, then moves the joint targets from the old command to the new one in a few equal steps
-across the decision's physics steps (:meth:`Body.set_targets` between ``mj_step`` calls).
+steps, then moves the leg and knee targets from the old command to the new one in a few equal
+steps across the decision's physics steps, writing those actuators' ``ctrl`` between ``mj_step``
+calls (:meth:`Body.set_targets` sets a whole pose at once: reset, tests, benchmarks).
 """
 
 from __future__ import annotations

@@ -203,7 +203,7 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
         done = j + 1
         # The full check reads MuJoCo's warning counters, which persist, so once a second is
         # enough for them; NaN and a thrown base are caught every frame by the cheap test.
-        if j % 10 == 9 or j == frames - 1 or not robot.sound():
+        if j % 10 == 9 or j == frames - 1 or not robot.numerically_sound():
             unstable = body.instability()
             if unstable is not None:
                 break

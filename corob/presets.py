@@ -30,13 +30,15 @@ from corob.errors import UserError
 from corob.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
 
 __all__ = ["Preset", "PresetError", "search_path", "available", "load", "default_name", "best_filter_record",
-           "paper_best_filter", "measure", "build_paper_presets", "build_run_presets", "DEFAULT_NAME",
+           "paper_best_filter", "measure", "build_paper_presets", "build_run_presets", "FALLBACK_DEFAULT",
            "entrains_upright", "qualifies_as_default", "choose_default", "write_default", "load_all",
            "PresetWarning"]
 
 #: Marker file content key: the default preset's name is stored in presets/DEFAULT.
 DEFAULT_FILE = "DEFAULT"
-DEFAULT_NAME = "S3-4"
+#: The default when no ``DEFAULT`` file is found (a folder in $COROB_PRESETS without one): the
+#: paper's Figure 6 champion, which every corob install ships. ``presets/DEFAULT`` names the real one.
+FALLBACK_DEFAULT = "S3-4"
 
 
 class PresetError(UserError):
@@ -155,7 +157,7 @@ def default_name() -> str:
         f = d / DEFAULT_FILE
         if f.exists():
             return f.read_text().strip()
-    return DEFAULT_NAME
+    return FALLBACK_DEFAULT
 
 
 def entrains_upright(filter_scores: dict | None, min_height: float = UPRIGHT_H,

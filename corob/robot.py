@@ -200,8 +200,8 @@ class Robot:
         self.frame_index = j + 1
         return math.hypot(side, front)
 
-    def sound(self) -> bool:
-        """A cheap per-frame soundness test: finite velocities and the base between the floor and 2 m."""
+    def numerically_sound(self) -> bool:
+        """A cheap per-frame test that the simulation has not blown up: finite velocities, the base between the floor and 2 m."""
         d = self.body.data
         z = d.xpos[self.body.base_body_id, 2]
         return bool(math.isfinite(d.qvel.sum()) and 0.0 < z < 2.0)

@@ -41,7 +41,8 @@ CHECKPOINT = "checkpoint.json"
 CONFIG = "config.json"
 FORMAT = "corob-evolution/1"
 
-# DEAP wiring at module level so individuals pickle (habit 10); the class name says what it is.
+# DEAP's creator classes at module level: a worker process that unpickles an individual must find
+# its class by importing this module. The class name says what it is.
 if not hasattr(creator, "CorobFitness4"):
     creator.create("CorobFitness4", base.Fitness, weights=(1.0, 1.0, 1.0, 1.0))
     creator.create("CorobFitness3", base.Fitness, weights=(1.0, 1.0, 1.0))
