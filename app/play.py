@@ -73,7 +73,7 @@ def _robot_spec(args):
     if args.genome:
         cpg = CPGGenome.from_alleles(parse_alleles(args.genome))
         filt = FilterGenome.from_alleles(parse_alleles(args.filter)) if args.filter else None
-        return [("custom", cpg, filt, args.body or "normal", None)]
+        return [("custom", cpg, filt, args.body or "normal", None, None)]
     first = args.preset or presets.default_name()
     try:
         p = presets.load(first)
@@ -82,7 +82,8 @@ def _robot_spec(args):
     # "Next preset" cycles through the presets of the same body: the window's model is fixed.
     # A broken preset file is skipped with a warning (presets.load_all), never blocking this one.
     order = [p] + [q for q in presets.load_all() if q.name != p.name and q.body == p.body]
-    return [(q.name, q.cpg, q.filter, args.body or q.body, q.t0_s) for q in order]
+    # Each preset is played as it records: its filter and any adaptive time scale (corob.adaptive).
+    return [(q.name, q.cpg, q.filter, args.body or q.body, q.t0_s, q.adaptive) for q in order]
 
 
 def _source(text: str, t0_s: float | None, seed: int, *, headless: bool, events: str | None = None):
@@ -254,14 +255,14 @@ def run(args) -> int:
         except ValueError as e:
             raise PlayError(str(e)) from None
     specs = _robot_spec(args)
-    name, cpg, filt, body_name, t0 = specs[0]
+    name, cpg, filt, body_name, t0, adaptive = specs[0]
     if filt is None:
         print(f"corob play: {name} has no filter; the robot walks but cannot hear the rhythm", file=sys.stderr)
     try:
         body = Body(body_name)
     except ValueError as e:
         raise PlayError(str(e)) from None
-    robot = Robot(cpg, body, filt)
+    robot = Robot(cpg, body, filt, adaptive=adaptive)
     if headless and not args.realtime and (args.input in ("keyboard", "midi") or args.input.startswith(("mic", "midi:"))):
         raise PlayError(f"--input {args.input} needs real time: a window, or --headless --realtime")
     source = _source(args.input, t0, args.seed, headless=headless, events=args.events)
@@ -290,8 +291,8 @@ def run(args) -> int:
 
     def next_robot():
         cycle["i"] = (cycle["i"] + 1) % len(specs)
-        n, c, f, _, _ = specs[cycle["i"]]
-        return Robot(c, body, f), n
+        n, c, f, _, _, a = specs[cycle["i"]]
+        return Robot(c, body, f, adaptive=a), n
 
     session.next_robot = next_robot
 

@@ -10,11 +10,12 @@ all of the CPG's time constants tau and T (docs/model.md §1.1): the CPG's Euler
 own time scale.
 
 Each gait event (the leg neuron h(u_A) of one limb crossing its mid level upwards, timed
-between CPG steps) is compared with where a gait locked to the beats would have put it: one
-lock period P after the previous event, P the multiple of half the beat period (k T_b / 2,
-k = 1..``max_multiple``, the periods the Q score counts as locked) nearest the CPG's own
-period at c = 1 that the body can walk (c within ``min_scale``..``max_scale``).  The phase
-error e = log(t_event - t_previous) - log(P) moves c by exp(-gain e).  The beat period comes
+between CPG steps) is compared with where a gait locked to the beats would have put it: the
+event K steps back (K steps spanning about ``window_beats`` beats) would have come K lock
+periods P ago, P the multiple k T_b / 2 of half the beat period (k in ``multiples``, periods
+the Q score counts as locked) nearest the CPG's own period at c = 1 that the body can walk
+(c within ``min_scale``..``max_scale``).  That phase error e = log(t - t_K) - log(K P)
+moves c by exp(-gain e / K), so each window's error is corrected once.  The beat period comes
 from the onsets, with skipped beats filled in; when no onset has come for ``hold_beats`` beat
 periods the beat is gone and c is kept (the robot walks on at the adapted tempo).
 
@@ -40,17 +41,30 @@ class AdaptiveTimeScale:
 
     ``gain``: the share of a step's log phase error corrected at that step (0..1);
     ``min_scale``, ``max_scale``: the bounds of c (the CPG's period is about c x T0), what the
-    body walks upright at; ``max_multiple``: the largest k of a lock period k T_b / 2;
+    body walks upright at; ``multiples``: the k of the lock periods k T_b / 2 it may steer to
+    (1, 2, 4: two gait cycles a beat, one, or one every two beats, a footfall of the trot on
+    every beat; 3 would be a 2:3 lock, whose 1.5-beat period the Q score cannot resolve when
+    the beat is an odd number of CPG steps);
     ``hold_beats``: beat periods without an onset after which the beat counts as stopped;
-    ``limb``: the limb whose leg neuron marks the gait events (0 = LH).
+    ``limb``: the limb whose leg neuron marks the gait events (0 = LH); ``window_beats``: the
+    phase error is taken over the steps of about this many beats (a filter's pulses make single
+    steps uneven, and a skipped beat every 4 makes the forcing repeat every 4 beats);
+    ``base_period_s``: the gait's own period at c = 1 (a preset records its embodied T0; None:
+    measured from the cycles the adapter sees without beats); ``max_correction``: the feedback
+    moves c at most this factor either way from the feed-forward lock / base.
     """
 
-    gain: float = 0.5
-    min_scale: float = 0.75
+    gain: float = 0.25
+    min_scale: float = 0.6
     max_scale: float = 2.5
-    max_multiple: int = 4
+    multiples: tuple = (1, 2, 4)
+    prefer: int = 2
+    prefer_margin: float = 0.35
     hold_beats: float = 2.5
     limb: int = 0
+    window_beats: float = 4.0
+    base_period_s: float | None = None
+    max_correction: float = 1.1
 
     def __post_init__(self):
         if not 0.0 < self.gain <= 1.0:
@@ -58,15 +72,29 @@ class AdaptiveTimeScale:
         if not 0.0 < self.min_scale <= 1.0 <= self.max_scale:
             raise ValueError(f"adaptive scale bounds must satisfy 0 < min_scale <= 1 <= max_scale, "
                              f"got {self.min_scale!r}, {self.max_scale!r}")
-        if int(self.max_multiple) != self.max_multiple or not 1 <= self.max_multiple <= 8:
-            raise ValueError(f"adaptive max_multiple must be an integer in 1..8, got {self.max_multiple!r}")
+        m = tuple(self.multiples) if isinstance(self.multiples, (list, tuple)) else ()
+        if not m or any(isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= 8 for k in m):
+            raise ValueError(f"adaptive multiples must be a list of whole numbers in 1..8, got {self.multiples!r}")
+        object.__setattr__(self, "multiples", m)
+        if self.prefer not in m:
+            raise ValueError(f"adaptive prefer must be one of the multiples {list(m)}, got {self.prefer!r}")
+        if not self.prefer_margin >= 0:
+            raise ValueError(f"adaptive prefer_margin must be >= 0, got {self.prefer_margin!r}")
         if not self.hold_beats >= 1.0:
             raise ValueError(f"adaptive hold_beats must be >= 1, got {self.hold_beats!r}")
         if self.limb not in (0, 1, 2, 3):
             raise ValueError(f"adaptive limb must be 0..3, got {self.limb!r}")
+        if self.base_period_s is not None and not self.base_period_s > 0:
+            raise ValueError(f"adaptive base_period_s must be positive or null, got {self.base_period_s!r}")
+        if not self.max_correction >= 1.0:
+            raise ValueError(f"adaptive max_correction must be >= 1, got {self.max_correction!r}")
+        if not self.window_beats > 0:
+            raise ValueError(f"adaptive window_beats must be positive, got {self.window_beats!r}")
 
     def to_json(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["multiples"] = list(self.multiples)
+        return d
 
     @classmethod
     def from_json(cls, d) -> "AdaptiveTimeScale":
@@ -93,10 +121,13 @@ def lock_period_s(beat_period_s: float, base_period_s: float, settings: Adaptive
         raise ValueError(f"periods must be positive, got beat {beat_period_s!r}, base {base_period_s!r}")
     lo, hi = settings.min_scale * base_period_s, settings.max_scale * base_period_s
     half = beat_period_s / 2
-    mult = [k * half for k in range(1, settings.max_multiple + 1)]
-    exact = [p for p in mult if lo <= p <= hi]
+    mult = [k * half for k in settings.multiples]
+    exact = [(k, p) for k, p in zip(settings.multiples, mult) if lo <= p <= hi]
     if exact:
-        return min(exact, key=lambda p: abs(math.log(p / base_period_s)))
+        # Nearest the CPG's own period in log, the preferred multiple (1:1, a trot's footfall
+        # pair on every beat) given a head start of prefer_margin.
+        return min(exact, key=lambda kp: abs(math.log(kp[1] / base_period_s))
+                   + (0.0 if kp[0] == settings.prefer else settings.prefer_margin))[1]
     return min((min(max(p, lo), hi) for p in mult), key=lambda c: min(abs(math.log(c / p)) for p in mult))
 
 
@@ -113,10 +144,13 @@ class TimeScaleAdapter:
         self._x = np.zeros(self._WINDOW)  # ring buffer of h(u_A)
         self._filled = 0
         self._armed = False
-        self._last_event = None  # time of the last gait event, s
+        self._events: list[float] = []  # times of the recent gait events, s
         self._last_scale = 1.0  # c over the last gait cycle (its period is about c x base)
         self._onsets: list[float] = []
         self._bases: list[float] = []
+        self._free: list[float] = []  # period / c of cycles run without beats
+        self._fb = 1.0  # the feedback factor on top of the feed-forward P / base
+        self._since = 0.0
         self.beat_period_s: float | None = None
         self.gait_period_s: float | None = None
         self.lock_s: float | None = None
@@ -142,22 +176,54 @@ class TimeScaleAdapter:
         # A skipped beat leaves a gap of a whole number of beat periods: divide it out.
         k = np.maximum(np.round(d / unit), 1.0)
         self.beat_period_s = float(np.median(d / k))
+        self._retarget(t)
+
+    def _base_s(self) -> float | None:
+        """The CPG's own period at c = 1: the median of period / c over recent free cycles (else any)."""
+        if self.settings.base_period_s is not None:
+            return self.settings.base_period_s
+        src = self._free or self._bases
+        return float(np.median(src)) if src else None
+
+    def _retarget(self, t: float) -> None:
+        """Steer to the lock period of the current beat: jump c to P / base at once (feed-forward)."""
+        base = self._base_s()
+        if base is None or self.beat_period_s is None:
+            return
+        s = self.settings
+        lock = lock_period_s(self.beat_period_s, base, s)
+        if self.lock_s is None or abs(math.log(lock / self.lock_s)) > 0.02:
+            self.lock_s = lock
+            self._since = t  # the phase error counts only steps taken at this target
+        self.scale = min(max(self.lock_s / base * self._fb, s.min_scale), s.max_scale)
 
     def _event(self, t: float) -> None:
-        if self._last_event is not None:
-            tg = t - self._last_event
+        ev = self._events
+        if ev:
+            tg = t - ev[-1]
             self.gait_period_s = tg
-            # The CPG's own period at c = 1, from the recent cycles (a median: one cycle the
-            # filter pulls hard must not flip the lock the adapter steers to).
+            # The CPG's own period at c = 1 from the recent cycles (medians: one cycle the filter
+            # pulls hard must not move the lock the adapter steers to); free cycles preferred.
             self._bases.append(tg / self._last_scale)
             del self._bases[:-8]
-            if self.beats_active and tg > 0:
-                self.lock_s = lock_period_s(self.beat_period_s, float(np.median(self._bases)), self.settings)
-                # The step came tg after the previous one; locked, it would have come lock_s after.
-                err = math.log(tg / self.lock_s)
+            if not self.beats_active:
+                self._free.append(tg / self._last_scale)
+                del self._free[:-8]
+            elif tg > 0:
                 s = self.settings
-                self.scale = min(max(self.scale * math.exp(-s.gain * err), s.min_scale), s.max_scale)
-        self._last_event = t
+                self._retarget(t)
+                # Locked, the step K steps back would have come K lock periods ago; the phase
+                # error is how far off it did, over ~window_beats beats (K steps at this target),
+                # and each step corrects 1/K of it (feedback on top of the feed-forward jump).
+                k = max(1, int(round(s.window_beats * self.beat_period_s / self.lock_s)))
+                k = min(k, sum(1 for e in ev if e >= self._since))
+                if k >= 1:
+                    err = math.log((t - ev[-k]) / (k * self.lock_s))
+                    self._fb = min(max(self._fb * math.exp(-s.gain * err / k), 1 / s.max_correction),
+                                   s.max_correction)
+                    self._retarget(t)
+        ev.append(t)
+        del ev[:-64]
         self._last_scale = self.scale
 
     def update(self, u_trace, stimulus=None) -> float:

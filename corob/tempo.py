@@ -35,7 +35,8 @@ from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
 
 __all__ = ["Tempo", "TempoPoint", "TempoMap", "ratio_tempos", "bpm_tempos", "parse_ratio_range",
            "parse_bpm_range", "GaitLock", "gait_lock", "tempo_map", "preset_tempo_map", "plot_tempo_map", "MIN_Q",
-           "RATIO_RANGE", "BPM_RANGE", "coverage_record"]
+           "RATIO_RANGE", "BPM_RANGE", "coverage_record", "AfterTheBeats",
+           "after_the_beats"]
 
 #: "Locked": Q at least this (the gait's period within ~1 % of a multiple of half the beat period).
 MIN_Q = 0.9
@@ -411,3 +412,66 @@ def plot_tempo_map(maps, path, *, title: str | None = None):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+@dataclass(frozen=True)
+class AfterTheBeats:
+    """The gait after the beats stop (Figure 6's "after" segment, see :func:`after_the_beats`)."""
+
+    t0_s: float
+    beat_s: float
+    lock_s: float  #: the gait period over the last 4 s of beats (median step interval)
+    periods_s: tuple  #: the gait period in each second after the last beat (median step interval)
+    time_scale: tuple | None  #: the adaptive c at the end of each of those seconds, None without it
+    returns_to_own: bool  #: within 10 % of T0 from 4 s after the last beat on (the fixed CPG's rule)
+    keeps_tempo: bool  #: within 5 % of the beat-locked period (k T_b / 2 nearest lock_s) for the first 4 s after the last beat (the adaptive rule)
+
+
+def _median_interval(events_per_limb, lo, hi) -> float:
+    iv = [np.diff(ev[(ev >= lo) & (ev < hi)]) for ev in events_per_limb]
+    iv = np.concatenate(iv) if iv else np.zeros(0)
+    return float(np.median(iv)) if iv.size else 0.0
+
+
+def after_the_beats(cpg, filter, body="normal", *, t0_s: float, ratio: float, on_s: float = 8.0,
+                    off_s: float = 20.0, total_s: float = 30.0, seed: int = 111, adaptive=None) -> AfterTheBeats:
+    """Beats at ``ratio`` x T0 from ``on_s`` to ``off_s`` (every 4th skipped), then none to ``total_s``.
+
+    The issue's rule: the robot keeps its own gait after the beats stop: within 4 s of the
+    last beat its period returns to within 10 % of T0 -- or, with the adaptive time scale,
+    stays within 5 % of the period it locked at for at least 4 s (the point of the mode).
+    Periods are the median interval between the steps of all four limbs in each window.
+    """
+    from corob.body import Body
+    from corob.evaluate import constant_schedule, rollout
+    from corob.stimulus import impulse_train
+
+    b = body if isinstance(body, Body) else Body(body)
+    frames = int(round(total_s / units.DECISION_S))
+    n = frames * units.STEPS_PER_DECISION
+    p = units.period_steps(ratio * t0_s)
+    train = impulse_train(p, n, skip_every=4)
+    on, off = int(round(on_s / units.STEP_S)), int(round(off_s / units.STEP_S))
+    train[:on] = 0.0
+    train[off:] = 0.0
+    r = rollout(cpg, b, constant_schedule(0.5, 0.0, frames), seed=seed, filter=filter, stimulus=train,
+                filter_seed=seed + 1, adaptive=adaptive)
+    if r.unstable is not None:
+        raise RuntimeError(f"the body went unstable: {r.unstable}")
+    last = float(np.flatnonzero(train)[-1] * units.STEP_S)
+    re = analysis.limb_signal(r.u).real
+    evs = [analysis.event_times(re[:, i]) for i in range(4)]
+    lock = _median_interval(evs, last - 4.0, last)
+    secs = int((total_s - last) // 1.0)
+    periods = tuple(_median_interval(evs, last + k, last + k + 1.0) for k in range(secs))
+    scales = None
+    if r.time_scale is not None:
+        scales = tuple(float(r.time_scale[min(int(round((last + k + 1.0) / units.DECISION_S)), r.frames) - 1])
+                       for k in range(secs))
+    own = bool(periods[4:]) and all(abs(x - t0_s) <= 0.1 * t0_s for x in periods[4:])
+    # The beat-locked period: the multiple of half the beat period the gait kept under the beats.
+    beat = units.steps_to_s(p)
+    locked = max(1, round(2 * lock / beat)) * beat / 2
+    keeps = len(periods) >= 4 and lock > 0 and all(abs(x - locked) <= 0.05 * locked for x in periods[:4])
+    return AfterTheBeats(t0_s=t0_s, beat_s=units.steps_to_s(p), lock_s=lock, periods_s=periods, time_scale=scales,
+                         returns_to_own=own, keeps_tempo=keeps)

@@ -1,0 +1,79 @@
+"""Tempo coverage: the share of tempos a preset falls into step with, and how fast (corob.tempo).
+
+    .venv/bin/python benchmarks/tempo_coverage.py [--presets A,B,...] [--repeats 3] [--compare] [--json]
+
+Without ``--presets``: the default preset and, per body, the preset with the best recorded
+coverage (both ranges, then mean Q; the recorded figures come from ``corob tempo-map`` as the
+presets were built).  Each is measured afresh on both ranges (19 log-spaced ratios 0.5-2.0 x
+T0, and 60-200 BPM in steps of 10), played as its preset says.  ``--compare`` also measures
+each with its filter alone and with the adaptive time scale on, side by side.  Prints per
+preset the coverage of both ranges and the median beats to lock (issue 16's targets: the
+default >= 95 % on both with a median lock <= 4 beats, one preset per body >= 90 %).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from corob import presets, tempo
+from corob.adaptive import AdaptiveTimeScale
+
+
+def _rank(p) -> tuple:
+    t = p.tempo or {}
+    cov = t.get("coverage") or {}
+    return (min(cov.get("ratio") or 0.0, cov.get("bpm") or 0.0), t.get("mean_Q") or 0.0)
+
+
+def default_names() -> list[str]:
+    rows = [presets.load(n) for n in presets.available()]
+    names = [presets.default_name()]
+    for body in ("normal", "short"):
+        mine = [p for p in rows if p.body == body and p.filter is not None]
+        if mine:
+            best = max(mine, key=_rank)
+            if best.name not in names:
+                names.append(best.name)
+    return names
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--presets", default=None, help="comma-separated preset names (default: see above)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--compare", action="store_true", help="also the filter alone and the adaptive time scale on")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    names = args.presets.split(",") if args.presets else default_names()
+    modes = [("as played", "preset")]
+    if args.compare:
+        modes = [("filter alone", None), ("adaptive", "on")]
+    rows = []
+    for name in names:
+        p = presets.load(name)
+        for label, mode in modes:
+            ad = (p.adaptive or AdaptiveTimeScale()) if mode == "on" else mode
+            t = time.perf_counter()
+            tm = tempo.preset_tempo_map(p, repeats=args.repeats, adaptive=ad)
+            rows.append({"preset": name, "body": p.body, "mode": label if mode != "preset" else
+                         ("adaptive" if p.adaptive else "filter alone"),
+                         "coverage_ratio": tm.coverage("ratio"), "coverage_bpm": tm.coverage("bpm"),
+                         "median_lock_beats": tm.median_lock_beats(), "mean_Q": tm.mean_q(),
+                         "wall_s": time.perf_counter() - t})
+    if args.json:
+        for r in rows:
+            print(json.dumps(r))
+        return 0
+    print(f"{'preset':24} {'body':6} {'mode':13} {'0.5-2.0 x T0':>12} {'60-200 BPM':>10} {'median lock':>11} "
+          f"{'mean Q':>6} {'wall s':>6}")
+    for r in rows:
+        mlb = "-" if r["median_lock_beats"] is None else f"{r['median_lock_beats']:.1f} beats"
+        print(f"{r['preset']:24} {r['body']:6} {r['mode']:13} {r['coverage_ratio']:12.0%} {r['coverage_bpm']:10.0%} "
+              f"{mlb:>11} {r['mean_Q']:6.3f} {r['wall_s']:6.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
