@@ -6,7 +6,9 @@ Without ``--presets``: the default preset and, per body, the preset with the bes
 coverage (both ranges, then mean Q; the recorded figures come from ``corob tempo-map`` as the
 presets were built).  Each is measured afresh on both ranges (19 log-spaced ratios 0.5-2.0 x
 T0, and 60-200 BPM in steps of 10), played as its preset says.  ``--compare`` also measures
-each with its filter alone and with the adaptive time scale on, side by side.  Prints per
+each with its filter alone and with the adaptive time scale on, side by side.  ``--random N
+--draw-seed S`` measures N tempos per range drawn at random (log-uniform 0.5-2.0 x T0,
+uniform 60-200 BPM, seeded) instead of the grids: a champion tuned to a grid shows it.  Prints per
 preset the coverage of both ranges and the median beats to lock (issue 16's targets: the
 default >= 95 % on both with a median lock <= 4 beats, one preset per body >= 90 %).
 """
@@ -17,7 +19,9 @@ import argparse
 import json
 import time
 
-from corob import presets, tempo
+import numpy as np
+
+from corob import presets, tempo, units
 from corob.adaptive import AdaptiveTimeScale
 
 
@@ -39,11 +43,22 @@ def default_names() -> list[str]:
     return names
 
 
+def random_tempos(t0_s: float, n: int, seed: int) -> tuple:
+    """``n`` ratios log-uniform in 0.5-2.0 x T0 and ``n`` tempos uniform in 60-200 BPM, from ``default_rng(seed)``."""
+    rng = np.random.default_rng(seed)
+    ratios = np.exp(rng.uniform(np.log(0.5), np.log(2.0), n))
+    bpms = rng.uniform(60.0, 200.0, n)
+    return (tuple(tempo.Tempo("ratio", float(r), units.period_steps(float(r) * t0_s)) for r in np.sort(ratios))
+            + tuple(tempo.Tempo("bpm", float(b), units.period_steps(60.0 / float(b))) for b in np.sort(bpms)))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--presets", default=None, help="comma-separated preset names (default: see above)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--compare", action="store_true", help="also the filter alone and the adaptive time scale on")
+    ap.add_argument("--random", type=int, default=0, metavar="N", help="N random tempos per range instead of the grids")
+    ap.add_argument("--draw-seed", type=int, default=2026, help="seed of the random tempos")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     names = args.presets.split(",") if args.presets else default_names()
@@ -56,7 +71,8 @@ def main(argv=None) -> int:
         for label, mode in modes:
             ad = (p.adaptive or AdaptiveTimeScale()) if mode == "on" else mode
             t = time.perf_counter()
-            tm = tempo.preset_tempo_map(p, repeats=args.repeats, adaptive=ad)
+            tempos = random_tempos(p.t0_s, args.random, args.draw_seed) if args.random else None
+            tm = tempo.preset_tempo_map(p, tempos=tempos, repeats=args.repeats, adaptive=ad)
             rows.append({"preset": name, "body": p.body, "mode": label if mode != "preset" else
                          ("adaptive" if p.adaptive else "filter alone"),
                          "coverage_ratio": tm.coverage("ratio"), "coverage_bpm": tm.coverage("bpm"),

@@ -424,6 +424,22 @@ def _cmd_presets(args) -> int:
         return _report_default(out.parent)
     if args.set_default:
         return _report_default(None)
+    if args.adaptive:
+        out = presets.search_path()[0] / "corob" if presets.search_path() else None
+        if out is None:
+            raise UsageError("no presets/ folder found; set COROB_PRESETS to one")
+        path = presets.build_adaptive_preset(args.adaptive, out, repeats=args.repeats)
+        print(f"wrote {path}")
+        return _report_default(out.parent)
+    if args.record_tempo:
+        names = presets.available() if args.record_tempo == "all" else args.record_tempo.split(",")
+        for n in names:
+            p = presets.load(n)
+            if p.filter is None or not p.t0_s:
+                continue
+            cov = presets.load(presets.record_tempo(n).stem).tempo["coverage"]
+            print(f"{n}: coverage {cov['ratio']:.0%} of 0.5-2.0 x T0, {cov['bpm']:.0%} of 60-200 BPM")
+        return 0
     names = presets.available()
     if not names:
         print("no presets found (search path: $COROB_PRESETS, presets/ beside corob)")
@@ -435,7 +451,8 @@ def _cmd_presets(args) -> int:
             print(json.dumps({**p.to_json(), "default": p.name == default}))
         return 0
     w = max(10, *(len(p.name) for p in rows))
-    print(f"{'':2}{'name':{w}} {'body':6} {'T0 s':>6} {'gait':6} {'F1..F4':>31} {'mean Q':>7} {'min H':>6} {'swing':>6}  filter")
+    print(f"{'':2}{'name':{w}} {'body':6} {'T0 s':>6} {'gait':6} {'F1..F4':>31} {'mean Q':>7} {'min H':>6} {'swing':>6} "
+          f"{'x T0':>5} {'BPM':>5} {'lock':>5}  filter")
     for p in rows:
         fs = p.filter_scores or {}
         f = " ".join(f"{x:7.2f}" for x in p.fitness) if p.fitness else " " * 31
@@ -443,10 +460,17 @@ def _cmd_presets(args) -> int:
         mh = f"{min(fs['H']):6.2f}" if fs.get("H") else "     -"
         sw = f"{min(fs['swing_ratio']):6.2f}" if fs.get("swing_ratio") else "     -"
         t0 = f"{p.t0_s:6.3f}" if p.t0_s else "     -"
-        print(f"{'*' if p.name == default else ' '} {p.name:{w}} {p.body:6} {t0} {p.gait or '-':6} {f} {mq} {mh} {sw}  "
-              f"{'yes' if p.filter else 'none'}")
+        tm = p.tempo or {}
+        cov = tm.get("coverage") or {}
+        lb = [x for x in (tm.get("median_lock_beats") or {}).values() if x is not None]
+        cv = (f"{cov['ratio']:5.0%} {cov['bpm']:5.0%} " + (f"{sorted(lb)[len(lb) // 2]:5.1f}" if lb else "    -")
+              if cov else "    -     -     -")
+        how = ("yes" if p.filter else "none") + (", adaptive" if p.adaptive is not None else "")
+        print(f"{'*' if p.name == default else ' '} {p.name:{w}} {p.body:6} {t0} {p.gait or '-':6} {f} {mq} {mh} {sw} "
+              f"{cv}  {how}")
     print("\n* the default preset of corob play; swing: the least share of the free gait's swing kept under the "
-          "beats (near 0: the filter silences the CPG)")
+          "beats (near 0: the filter silences the CPG); x T0, BPM: tempo coverage, the share of 19 tempos 0.5-2.0 x T0 "
+          "and of 15 tempos 60-200 BPM it falls into step with (corob tempo-map); lock: median beats to lock")
     return 0
 
 
@@ -604,7 +628,12 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     pr.add_argument("--from-run", default=None, metavar="RUN",
                     help="make presets from a CPG run's F*_m picks (evolves their filters; upright ones kept)")
     pr.add_argument("--set-default", action="store_true",
-                    help="apply the default rule (upright at every ratio, keeps its gait, best mean Q) to presets/DEFAULT")
+                    help="apply the default rule (upright at every ratio, keeps its gait; the most tempos covered, then "
+                         "mean Q) to presets/DEFAULT")
+    pr.add_argument("--adaptive", default=None, metavar="NAME",
+                    help="make NAME-adaptive: preset NAME played with corob's adaptive time scale, measured")
+    pr.add_argument("--record-tempo", default=None, metavar="NAMES",
+                    help="measure the tempo map of these presets (comma-separated, or all) and record it in their files")
     pr.add_argument("--min-presets", type=checks.COUNT, default=3,
                     help="with --from-run: try further genomes of the run after the F*_m picks until this many are kept")
     pr.add_argument("--filter-gens", type=checks.GENERATIONS, default=150)

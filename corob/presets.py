@@ -31,7 +31,8 @@ from corob.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
 
 __all__ = ["Preset", "PresetError", "search_path", "available", "load", "default_name", "best_filter_record",
            "paper_best_filter", "measure", "build_paper_presets", "build_run_presets", "FALLBACK_DEFAULT",
-           "entrains_upright", "qualifies_as_default", "choose_default", "write_default", "load_all",
+           "entrains_upright", "qualifies_as_default", "choose_default", "write_default", "tempo_coverage",
+           "default_rank", "record_tempo", "build_adaptive_preset", "load_all",
            "PresetWarning"]
 
 #: Marker file content key: the default preset's name is stored in presets/DEFAULT.
@@ -180,10 +181,24 @@ def qualifies_as_default(p: Preset) -> bool:
     return entrains_upright(p.filter_scores)
 
 
+def tempo_coverage(p: Preset) -> tuple[float, float]:
+    """A preset's recorded tempo coverage (0.5-2.0 x T0, 60-200 BPM), (0, 0) where not measured."""
+    cov = (p.tempo or {}).get("coverage") or {}
+    return float(cov.get("ratio") or 0.0), float(cov.get("bpm") or 0.0)
+
+
+def default_rank(p: Preset) -> tuple:
+    """The default rule's order: tempo coverage first (the worse of both ranges, then their mean), then
+    the mean Q over the tempo map, then the mean Q at the five ratios."""
+    r, b = tempo_coverage(p)
+    return (min(r, b), (r + b) / 2, float((p.tempo or {}).get("mean_Q") or 0.0), p.filter_scores["mean_Q"])
+
+
 def choose_default(candidates) -> Preset | None:
-    """The default preset's rule: the qualifying preset (:func:`qualifies_as_default`) with the best mean Q."""
+    """The default preset's rule: among the qualifying presets (:func:`qualifies_as_default`), the one that
+    falls into step at the most tempos (:func:`default_rank`: coverage of both ranges, then mean Q)."""
     ok = [p for p in candidates if qualifies_as_default(p)]
-    return max(ok, key=lambda p: p.filter_scores["mean_Q"]) if ok else None
+    return max(ok, key=default_rank) if ok else None
 
 
 def write_default(folder=None) -> str:
@@ -250,7 +265,7 @@ def paper_best_filter(final3_path) -> tuple[tuple, tuple] | None:
     return None if best is None else (best[1].alleles, best[1].fitness)
 
 def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_repeats: int = 3,
-            ratios=None) -> dict:
+            ratios=None, adaptive=None) -> dict:
     """corob's own figures of a CPG (and filter) on a body: T0, gait, F1..F4, and H, T_out, Q per ratio."""
     import numpy as np
 
@@ -266,7 +281,7 @@ def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_re
     out = {"t0_s": t0, "gait": ev.gait, "fitness": list(res.fitness), "filter_scores": None,
            "corob_version": __version__}
     if filter is not None and t0 > 0:
-        fr = evaluate_filter(cpg, filter, b, t0_s=t0, ratios=ratios, seed=seed, repeats=repeats)
+        fr = evaluate_filter(cpg, filter, b, t0_s=t0, ratios=ratios, seed=seed, repeats=repeats, adaptive=adaptive)
         per = len(fr.runs) // len(ratios)
         out["filter_scores"] = {
             "ratios": list(fr.ratios), "H": list(fr.height), "T_out_s": list(fr.t_out_s), "Q": list(fr.q),
@@ -278,6 +293,46 @@ def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_re
             "H_runs": [[r.height for r in fr.runs[k * per:(k + 1) * per]] for k in range(len(ratios))],
         }
     return out
+
+
+def record_tempo(name: str, *, repeats: int = 3) -> Path:
+    """Measure preset ``name``'s tempo map as it is played (:func:`corob.tempo.preset_tempo_map`, both
+    ranges, seed 111) and record it in its file under ``"tempo"`` (the other fields are kept)."""
+    from corob import tempo
+
+    p = load(name)
+    tm = tempo.preset_tempo_map(p, repeats=repeats)
+    doc = json.loads(p.path.read_text())
+    doc["tempo"] = tempo.coverage_record(tm)
+    p.path.write_text(json.dumps(doc, indent=1) + "\n")
+    return p.path
+
+
+def build_adaptive_preset(name: str, out_dir, *, settings=None, repeats: int = 5, tempo_repeats: int = 3) -> Path:
+    """``out_dir/<name>-adaptive.json``: preset ``name`` played with corob's adaptive time scale.
+
+    The same CPG and filter; ``play.adaptive`` holds ``settings`` (default
+    :class:`corob.adaptive.AdaptiveTimeScale` with the preset's T0 as its base period); the
+    filter scores and the tempo map are measured as it is played.
+    """
+    from dataclasses import replace
+
+    from corob import __version__, tempo
+    from corob.adaptive import AdaptiveTimeScale
+
+    src = load(name)
+    if src.filter is None or not src.t0_s:
+        raise PresetError(f"preset {name} has no filter or no natural period: nothing to adapt to")
+    settings = settings or AdaptiveTimeScale(base_period_s=src.t0_s)
+    m = measure(src.cpg, src.filter, src.body, repeats=repeats, adaptive=settings)
+    p = replace(src, name=f"{name}-adaptive", filter_scores=m["filter_scores"], paper=None,
+                play={"adaptive": settings.to_json()}, path=None,
+                provenance={"source": f"preset {name} with corob's adaptive time scale (corob.adaptive)",
+                            "command": f"corob presets --adaptive {name}", "seed": 111,
+                            "corob_version": __version__, "from": src.provenance},
+                notes=f"{name}'s CPG and filter; the CPG's time scale adapts to the beat (play.adaptive).")
+    p = replace(p, tempo=tempo.coverage_record(tempo.preset_tempo_map(p, repeats=tempo_repeats)))
+    return p.save(Path(out_dir) / f"{p.name}.json")
 
 
 def build_paper_presets(out_dir, *, seed: int = 111, repeats: int = 5, names=None) -> list[Path]:

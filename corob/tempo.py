@@ -9,7 +9,7 @@ seeds give the same map.
 
 Per tempo, over the repeats (medians):
 
-* **locked**: upright (H > 0.75), keeping at least half its free swing (swing ratio >= 0.5)
+* **locked**: upright (H >= 0.75, :func:`corob.analysis.is_upright`), keeping at least half its free swing (swing ratio >= 0.5)
   and Q >= 0.9 (the gait's period a multiple of half the beat period to within about 1 %);
 * **n:m**: n gait cycles per m beats, read from the steps themselves: with every 4th beat
   skipped the forcing repeats every 4 beats, and a locked gait's steps repeat with it
@@ -31,7 +31,7 @@ from fractions import Fraction
 import numpy as np
 
 from corob import analysis, units
-from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
+from corob.analysis import MIN_SWING_RATIO
 
 __all__ = ["Tempo", "TempoPoint", "TempoMap", "ratio_tempos", "bpm_tempos", "parse_ratio_range",
            "parse_bpm_range", "GaitLock", "gait_lock", "tempo_map", "preset_tempo_map", "plot_tempo_map", "MIN_Q",
@@ -288,14 +288,14 @@ def tempo_map(cpg, filter, body="normal", *, tempos=None, t0_s: float | None = N
             fr, r, train = stimulated_run(cpg, filter, b, tp.period_steps, ratio, t0, s0, seed=seed + 3 * i,
                                           frames=frames, adaptive=adaptive)
             sw = analysis.swing_ratio(fr.swing, free)
-            ok = fr.unstable is None and fr.height > UPRIGHT_H and sw >= MIN_SWING_RATIO and fr.q >= MIN_Q
+            ok = fr.unstable is None and analysis.is_upright(fr.height) and sw >= MIN_SWING_RATIO and fr.q >= MIN_Q
             gl = gait_lock(r.u, train[:r.u.shape[0]]) if fr.unstable is None else GaitLock(0, 0, 0.0, math.nan)
             n, m, beats = gl.n, gl.m, (gl.beats if ok else math.nan)
             scale = None if r.time_scale is None or not r.time_scale.size else float(r.time_scale[-1])
             runs.append((fr, sw, ok, n, m, beats, scale))
         med = lambda xs: float(np.median(xs))  # noqa: E731
         q, h, sw = med([x[0].q for x in runs]), med([x[0].height for x in runs]), med([x[1] for x in runs])
-        locked = h > UPRIGHT_H and sw >= MIN_SWING_RATIO and q >= MIN_Q
+        locked = analysis.is_upright(h) and sw >= MIN_SWING_RATIO and q >= MIN_Q
         nms = [(x[3], x[4]) for x in runs if x[3]]
         n, m = max(set(nms), key=nms.count) if nms else (0, 0)
         lb = [x[5] for x in runs if x[2] and math.isfinite(x[5])]
@@ -335,7 +335,8 @@ def coverage_record(tmap: TempoMap) -> dict:
         "adaptive": tmap.adaptive,
         "tempos": [{"range": p.range, "value": p.value, "period_steps": units.period_steps(p.period_s),
                     "locked": p.locked, "nm": p.nm, "Q": p.q, "H": p.height, "swing_ratio": p.swing_ratio,
-                    "lock_beats": p.lock_beats, "Q_runs": list(p.q_runs)} for p in tmap.points],
+                    "lock_beats": p.lock_beats, "Q_runs": list(p.q_runs), "H_runs": list(p.height_runs)}
+                   for p in tmap.points],
     }
 
 
