@@ -14,9 +14,9 @@ __all__ = ["main"]
 
 
 def build_parser():
-    from . import onsets_cli, play
+    from . import duet, onsets_cli, play
 
-    return core_cli.build_parser(extra_commands=(play.add_parser, onsets_cli.add_parser))
+    return core_cli.build_parser(extra_commands=(play.add_parser, onsets_cli.add_parser, duet.add_parser))
 
 
 def main(argv=None) -> int:

@@ -29,7 +29,7 @@ from corob import units
 from corob.body import LIMBS
 from corob.errors import SetupError, UserError
 
-__all__ = ["RerunLogger", "ENTITY_PATHS", "blueprint", "check_rrd"]
+__all__ = ["RerunLogger", "ENTITY_PATHS", "blueprint", "check_rrd", "DuetLogger", "duet_blueprint", "DUET_ROBOT_PATHS", "DUET_PATHS"]
 
 _JOINTS = [f"{limb}_{j}" for j in ("HAA", "HFE", "KFE") for limb in LIMBS]  # rows hip, leg, knee
 _NEURONS = [f"{limb}_{n}" for limb in LIMBS for n in ("A", "B", "IN")]
@@ -248,3 +248,89 @@ def _temporary(path):
     os.umask(mask)
     os.chmod(tmp, 0o666 & ~mask)
     return Path(tmp)
+
+
+# --------------------------------------------------------------------------------------
+# Several robots that hear each other (``corob duet``, :mod:`corob.duet`)
+
+#: The duet's time-series entities per robot letter X (``robots/X/...``) and between the robots (``duet/...``).
+DUET_ROBOT_PATHS = {"neurons/cpg": 12, "stimulus/impulse": 1, "footsteps": 1}
+DUET_PATHS = {"duet/nm_index": 1, "duet/plv": 1, "duet/period_s": None, "status/compute_ms": 1, "status/behind_ms": 1}
+
+
+def duet_blueprint(letters):
+    """The duet's layout: the robots large on the left; between-robot measures, heard impulses, neurons on the right."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(origin="world", name="robots"),
+                rrb.TextLogView(origin="log", name="events"),
+                row_shares=[4, 1],
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="duet", name="between the robots: n:m index, PLV, periods (s)"),
+                *[rrb.TimeSeriesView(origin=f"robots/{x}", name=f"robot {x}: heard impulses, footsteps, CPG")
+                  for x in letters],
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="collapsed"),
+    )
+
+
+class DuetLogger(RerunLogger):
+    """A :class:`RerunLogger` for an ensemble: the scene (every robot, ``world/robot/r<i>/...``) once,
+    static, its poses per decision; per robot letter X ``robots/X/neurons/cpg`` (12 series, every CPG
+    step), ``robots/X/stimulus/impulse`` (what its filter heard, every CPG step) and
+    ``robots/X/footsteps`` (each landing at its physics step, valued by its leg); between the robots
+    ``duet/nm_index``, ``duet/plv``, ``duet/period_s`` (one series per robot) and ``duet/nm`` text,
+    each time they are scored.  The session's records carry the ensemble frame as ``rec.ensemble``."""
+
+    def __init__(self, scene, names, *, rrd=None, spawn: bool = False, recording_id: str | None = None):
+        self.letters = [chr(ord("A") + i) for i in range(len(names))]
+        self.names = list(names)
+        super().__init__(scene, rrd=rrd, spawn=spawn, name="duet " + " + ".join(self.names), recording_id=recording_id)
+        self.rec.send_blueprint(duet_blueprint(self.letters))
+
+    def _static(self, body) -> None:
+        super()._static(body)
+        rr, rec = self.rr, self.rec
+        for x in self.letters:
+            rec.log(f"robots/{x}/neurons/cpg", rr.SeriesLines(names=[f"{x} {n}" for n in _NEURONS]), static=True)
+            rec.log(f"robots/{x}/stimulus/impulse", rr.SeriesPoints(names=f"{x} heard", markers="circle"), static=True)
+            rec.log(f"robots/{x}/footsteps", rr.SeriesPoints(names=f"{x} leg (0 LH, 1 RH, 2 LF, 3 RF)",
+                                                             markers="diamond"), static=True)
+        rec.log("duet/period_s", rr.SeriesLines(names=[f"{x} period (s)" for x in self.letters]), static=True)
+
+    def frame(self, rec_, scores: dict, body) -> None:
+        rr, rec = self.rr, self.rec
+        spd = units.STEPS_PER_DECISION
+        rec.set_time("frame", sequence=rec_.frame)
+        rec.set_time("sim_time", duration=rec_.t_s + units.DECISION_S)
+        d = body.data
+        for b, path in self._bodies:
+            q = d.xquat[b]
+            rec.log(path, rr.Transform3D(translation=d.xpos[b], quaternion=[q[1], q[2], q[3], q[0]]))
+        rec.log("status/compute_ms", rr.Scalars(rec_.compute_s * 1000))
+        rec.log("status/behind_ms", rr.Scalars(rec_.behind_s * 1000))
+        if scores and rec_.frame % 5 == 4:
+            rec.log("duet/nm_index", rr.Scalars(float(scores.get("nm_index", 0.0))))
+            rec.log("duet/plv", rr.Scalars(float(scores.get("plv", 0.0))))
+            per = list(scores.get("periods_s") or [0.0] * len(self.letters))
+            rec.log("duet/period_s", rr.Scalars(np.asarray(per, dtype=float)))
+            if scores.get("nm"):
+                rec.log("duet/nm", rr.TextLog(f"n:m {scores['nm']} (index {scores['nm_index']:.2f})"))
+        fr = rec_.ensemble
+        times = rr.TimeColumn("sim_time", duration=rec_.t_s + units.STEP_S * np.arange(1, spd + 1))
+        for i, x in enumerate(self.letters):
+            rec.send_columns(f"robots/{x}/neurons/cpg", indexes=[times],
+                             columns=rr.Scalars.columns(scalars=fr.u[i].reshape(spd, 12).ravel()).partition([12] * spd))
+            rec.send_columns(f"robots/{x}/stimulus/impulse", indexes=[times],
+                             columns=rr.Scalars.columns(scalars=fr.stim[i]))
+            if fr.touchdowns[i]:
+                t_td = np.array([t for t, _ in fr.touchdowns[i]])
+                legs = np.array([float(g) for _, g in fr.touchdowns[i]])
+                rec.send_columns(f"robots/{x}/footsteps", indexes=[rr.TimeColumn("sim_time", duration=t_td)],
+                                 columns=rr.Scalars.columns(scalars=legs))

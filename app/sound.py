@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from corob.sonify import BEAT, SoundSet, click, footstep
+from corob.sonify import BEAT, VOICES, SoundSet, click, waveform
 
 __all__ = ["SoundOut"]
 
@@ -122,7 +122,8 @@ class SoundOut:
         self.stop()
 
     def _callback_factory(self, sample_rate: float):
-        waves = {BEAT: click(sample_rate), **{leg: footstep(sample_rate, leg) for leg in range(4)}}
+        # Every voice's footsteps too (kinds 4 voice + leg, corob.sonify.footstep_kind): a duet's robots.
+        waves = {BEAT: click(sample_rate), **{k: waveform(sample_rate, k) for k in range(4 * VOICES)}}
         longest = max(w.size for w in waves.values())
         tail = np.zeros(longest, dtype=np.float32)
         state = {"n": 0}

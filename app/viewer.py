@@ -77,9 +77,14 @@ class Viewer:
     for every displayed picture and :attr:`syncs` counts them (the tests read both).
     """
 
-    def __init__(self, body, *, on_tap=None, on_key=None, title_lines=(), show_ui: bool = False):
+    def __init__(self, body, *, on_tap=None, on_key=None, title_lines=(), show_ui: bool = False, texts=None,
+                 figures=None):
         import mujoco
         import mujoco.viewer
+
+        # Hooks for a window showing more than one robot (app.duet): ``texts(rec, scores)`` gives the
+        # top-left (labels, values); ``figures`` the three figures' (title, line names).
+        self._texts_of = texts
 
         self.body = body
         self.on_tap = on_tap
@@ -112,7 +117,7 @@ class Viewer:
             cam.distance = 2.6 * body.morphology.height_norm_m / 0.279 + 0.2
             cam.elevation = -18.0
             cam.azimuth = 135.0
-        self._figures = _Figures()
+        self._figures = _Figures(figures)
         self._overlay = None
         self._overlay_lock = threading.Lock()
         self._overlay_thread = None
@@ -149,14 +154,10 @@ class Viewer:
             self._overlay_thread.start()
 
     def frame(self, rec, scores: dict, body) -> None:
-        c = rec.controls
-        left = "\n".join(["I_DC", "theta_C", "stimulus", "gait period", "sync", "PLV", "n:m", "timing"])
-        right = "\n".join([
-            f"{c['i_dc']:.2f}", f"{c['theta_c']:+.3f}", "on" if c["stimulus_on"] else "off",
-            f"{scores.get('gait_period_s', 0.0):.3f} s", f"{scores.get('sync', 0.0):.3g}",
-            f"{scores.get('plv', 0.0):.2f}", scores.get("nm") or "-",
-            "BEHIND REAL TIME by %.0f ms" % (rec.behind_s * 1000) if rec.behind_s > 0.05 else "on time",
-        ])
+        if self._texts_of is not None:
+            left, right = self._texts_of(rec, scores)
+        else:
+            left, right = self._texts(rec, scores)
         with self._hist_lock:
             h = self._hist
             h.frames.append(rec)
@@ -167,6 +168,18 @@ class Viewer:
             h.texts = (left, right)
         if self._thread is None:  # not started by a session (a bare sink): show the latest state at once
             self._show(rec.t_s + units.DECISION_S - 1e-9)
+
+    @staticmethod
+    def _texts(rec, scores: dict) -> tuple[str, str]:
+        c = rec.controls
+        left = "\n".join(["I_DC", "theta_C", "stimulus", "gait period", "sync", "PLV", "n:m", "timing"])
+        right = "\n".join([
+            f"{c['i_dc']:.2f}", f"{c['theta_c']:+.3f}", "on" if c["stimulus_on"] else "off",
+            f"{scores.get('gait_period_s', 0.0):.3f} s", f"{scores.get('sync', 0.0):.3g}",
+            f"{scores.get('plv', 0.0):.2f}", scores.get("nm") or "-",
+            "BEHIND REAL TIME by %.0f ms" % (rec.behind_s * 1000) if rec.behind_s > 0.05 else "on time",
+        ])
+        return left, right
 
     def event(self, text: str, level: str = "INFO") -> None:
         self._last_event = text
@@ -270,7 +283,7 @@ class Viewer:
         feet = d.geom_xpos[self.body.foot_geom_ids]
         for t, leg in steps:
             fade = max(0.0, 1.0 - (t_show - t) / FLASH_S)
-            r, g_, b, _ = LEG_RGBA[leg]
+            r, g_, b, _ = LEG_RGBA[leg % 4]  # a scene of several robots numbers its feet 4 robot + leg
             p = feet[leg].copy()
             p[2] = 0.003
             add(mujoco.mjtGeom.mjGEOM_CYLINDER, (0.03 + 0.03 * (1 - fade), 0.002, 0), p, (r, g_, b, 0.3 + 0.7 * fade))
@@ -301,17 +314,17 @@ class Viewer:
 class _Figures:
     """The three live figures (MuJoCo's own ``MjvFigure``), laid out in a right-hand column."""
 
-    def __init__(self):
+    LABELS = (("beats: impulses, filtered input I_f", ["impulse", "I_f"]),
+              ("leg neurons u_A (LH RH LF RF)", ["LH", "RH", "LF", "RF"]),
+              ("entrainment: sync, PLV", ["sync", "PLV"]))
+
+    def __init__(self, labels=None):
         import mujoco
 
         self.mj = mujoco
         self.stim, self.legs, self.sync = (mujoco.MjvFigure() for _ in range(3))
         self.max_pnt = self.stim.linedata.shape[1] // 2
-        for fig, title, names in (
-            (self.stim, "beats: impulses, filtered input I_f", ["impulse", "I_f"]),
-            (self.legs, "leg neurons u_A (LH RH LF RF)", ["LH", "RH", "LF", "RF"]),
-            (self.sync, "entrainment: sync, PLV", ["sync", "PLV"]),
-        ):
+        for fig, (title, names) in zip((self.stim, self.legs, self.sync), labels or self.LABELS):
             mujoco.mjv_defaultFigure(fig)
             fig.title = title
             for i, n in enumerate(names):

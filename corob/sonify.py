@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["SoundSet", "parse_sound_set", "click", "footstep", "FOOTSTEP_HZ", "CLICK_HZ", "Event", "BEAT",
-           "mix", "MixBuffer", "write_wav", "SAMPLE_RATE"]
+           "mix", "MixBuffer", "write_wav", "SAMPLE_RATE", "VOICES", "VOICE_PITCH", "footstep_kind", "waveform"]
 
 #: The rate of recordings and videos (live output uses the device's own rate).
 SAMPLE_RATE = 48_000
@@ -69,26 +69,58 @@ def click(sample_rate: float, duration_s: float = 0.012) -> np.ndarray:
     return (0.5 * x / np.abs(x).max()).astype(np.float32)
 
 
-def footstep(sample_rate: float, leg: int, duration_s: float = 0.06) -> np.ndarray:
+#: Robots that hear each other (:mod:`corob.duet`) each get their own footstep voice, so a duet can be
+#: heard as two walkers: voice v's pitches are FOOTSTEP_HZ times VOICE_PITCH[v], and its overtone
+#: (the second partial's multiple and level) is VOICE_OVERTONE[v].  Voice 0 is the solo robot's sound.
+VOICE_PITCH = (1.0, 1.5, 0.75, 2.0, 1.25, 0.6, 1.75, 0.9)
+VOICE_OVERTONE = ((2.0, 0.25), (3.0, 0.35), (1.5, 0.3), (2.0, 0.5), (2.5, 0.3), (3.0, 0.2), (1.5, 0.45), (4.0, 0.2))
+#: How many robots have a voice of their own (footstep kinds 0 .. 4 VOICES - 1).
+VOICES = len(VOICE_PITCH)
+
+
+def footstep_kind(leg: int, voice: int = 0) -> int:
+    """The event kind of a footstep of ``leg`` (0..3) in ``voice`` (0..VOICES-1): ``4 voice + leg``;
+    voice 0's kinds are the legs themselves, as a solo run has them."""
+    if not 0 <= int(leg) < 4 or not 0 <= int(voice) < VOICES:
+        raise ValueError(f"leg must be 0..3 and voice 0..{VOICES - 1}, got leg {leg!r}, voice {voice!r}")
+    return 4 * int(voice) + int(leg)
+
+
+def footstep(sample_rate: float, leg: int, duration_s: float = 0.06, voice: int = 0) -> np.ndarray:
     """A footstep of leg ``leg`` (0..3, CPG order), shape (n,), float32, peak 0.35.
 
     A knock: the leg's pitch with a 2 ms attack and a 12 ms decay, a touch of its octave,
-    and a pitch drop of a tenth over the sound, as a padded foot on a hard floor.
+    and a pitch drop of a tenth over the sound, as a padded foot on a hard floor.  ``voice``
+    (0..VOICES-1) transposes it and changes its overtone: another robot's feet.
     """
     if not 0 <= int(leg) < 4:
         raise ValueError(f"leg must be 0..3 (LH, RH, LF, RF), got {leg!r}")
+    if not 0 <= int(voice) < VOICES:
+        raise ValueError(f"voice must be 0..{VOICES - 1}, got {voice!r}")
     n = max(1, int(round(duration_s * sample_rate)))
     t = np.arange(n) / sample_rate
-    f = FOOTSTEP_HZ[int(leg)] * (1.0 - 0.1 * t / duration_s)
+    f = FOOTSTEP_HZ[int(leg)] * VOICE_PITCH[int(voice)] * (1.0 - 0.1 * t / duration_s)
     phase = 2 * np.pi * np.cumsum(f) / sample_rate
     env = (1.0 - np.exp(-t / 0.002)) * np.exp(-t / 0.012)
-    x = (np.sin(phase) + 0.25 * np.sin(2 * phase)) * env
+    mult, level = VOICE_OVERTONE[int(voice)]
+    x = (np.sin(phase) + level * np.sin(mult * phase)) * env
     return (0.35 * x / np.abs(x).max()).astype(np.float32)
+
+
+def waveform(sample_rate: float, kind: int) -> np.ndarray:
+    """The sound of an event kind: :data:`BEAT` the click, ``4 voice + leg`` a footstep."""
+    kind = int(kind)
+    if kind == BEAT:
+        return click(sample_rate)
+    if not 0 <= kind < 4 * VOICES:
+        raise ValueError(f"event kind must be {BEAT} (a beat) or 0..{4 * VOICES - 1} (4 voice + leg), got {kind!r}")
+    return footstep(sample_rate, kind % 4, voice=kind // 4)
 
 
 @dataclass(frozen=True)
 class Event:
-    """A sound at ``t_s`` (s, the run's clock): ``kind`` :data:`BEAT` or a leg index 0..3."""
+    """A sound at ``t_s`` (s, the run's clock): ``kind`` :data:`BEAT`, a leg index 0..3, or another
+    robot's footstep ``4 voice + leg`` (:func:`footstep_kind`)."""
 
     t_s: float
     kind: int
@@ -102,9 +134,16 @@ class _Waves:
         self.beat = click(sample_rate)
         self.steps = [footstep(sample_rate, leg) for leg in range(4)]
         self.longest = max(self.beat.size, *(w.size for w in self.steps))
+        self._voices: dict[int, np.ndarray] = {}
 
     def of(self, kind: int) -> np.ndarray:
-        return self.beat if kind == BEAT else self.steps[kind]
+        if kind == BEAT:
+            return self.beat
+        if 0 <= kind < 4:
+            return self.steps[kind]
+        if kind not in self._voices:  # another robot's feet (corob.duet), made when first heard
+            self._voices[kind] = waveform(self.rate, kind)
+        return self._voices[kind]
 
 
 def mix(events, duration_s: float, sample_rate: int = SAMPLE_RATE, sounds: SoundSet = SoundSet.BOTH) -> np.ndarray:

@@ -1,0 +1,560 @@
+"""``corob duet``: robots that hear each other's footsteps fall into step, in a window or headless.
+
+Two (``--robots N``: more) champions side by side; every foot touchdown of one is an impulse for
+the others' filters (:mod:`corob.duet`: one decision's latency, 0.1 s, plus ``--delay-ms``),
+and a person can join with the usual inputs (``--input keyboard|mic|FILE|metronome:...``):
+every robot hears the person and the others.  The window shows all robots (a display-only scene,
+:class:`corob.duet.Scene`), the between-robot n:m index and PLV, and each robot's footsteps
+sound in its own voice (:func:`corob.sonify.footstep_kind`); Rerun records it all.
+
+This module composes the real-time pieces of ``corob play`` rather than changing them: the
+timing rule :func:`app.session.pace`, the person's onsets through :class:`app.session.ImpulseQueue`,
+the window :class:`app.viewer.Viewer` (given the scene as its body), :class:`app.sound.SoundOut`
+and the inputs of :func:`app.play._source`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import string
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from corob import checks, units
+from corob.errors import UserError
+
+__all__ = ["add_parser", "run", "DuetSession", "DuetError", "parse_robots", "LETTERS"]
+
+DEFAULT_RRD = "corob-duet.rrd"
+DEFAULT_PRESETS = ("cpg-normal-seeded-m1", "cpg-normal-seeded-m3")
+#: Robots are named A, B, C, ... in the order of --preset.
+LETTERS = string.ascii_uppercase
+#: Most robots: the sound has this many voices, and real time ends well before.
+MAX_ROBOTS = 8
+#: Seconds of every robot's gait the live scores look at.
+SCORE_WINDOW_S = 8.0
+
+COUPLING = checks.Number(0.0, 10.0, meaning="the height of a heard footstep's impulse, 1 = a tap's")
+DELAY_MS = checks.Number(0.0, 2000.0, meaning="ms added to the one-decision latency")
+ROBOTS = checks.Integer(2, MAX_ROBOTS, meaning="robots")
+
+
+class DuetError(UserError):
+    """A user error of ``corob duet``: one line, exit status 2."""
+
+
+def parse_robots(text: str, n: int, option: str) -> tuple:
+    """Robot letters (``A``, ``AC``, ``A,C``) as indices 0..n-1; a one-line error naming ``option`` otherwise."""
+    letters = [c for c in str(text).upper() if c not in ", "]
+    valid = LETTERS[:n]
+    bad = [c for c in letters if c not in valid]
+    if not letters or bad:
+        raise DuetError(f"{option} {text!r}: name robots by letter, {', '.join(valid)} (the order of --preset)")
+    return tuple(sorted({valid.index(c) for c in letters}))
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("duet", help="two or more robots that hear each other's footsteps fall into step")
+    p.add_argument("--preset", action="append", default=None, type=checks.nonempty_name,
+                   help="a robot's preset, once per robot, named A, B, ... in this order "
+                        f"(default: {' and '.join(DEFAULT_PRESETS)}); with --robots N they repeat in turn")
+    p.add_argument("--robots", type=ROBOTS, default=None, help="how many robots (default: one per --preset, at least 2)")
+    p.add_argument("--coupling", type=COUPLING, default=0.5,
+                   help="the height of a heard footstep's impulse, 1 = a tap's (default 0.5)")
+    p.add_argument("--uncoupled", action="store_true", help="the robots do not hear each other (a person still is heard)")
+    p.add_argument("--delay-ms", type=DELAY_MS, default=0.0,
+                   help="sound travelling: added to the one-decision (100 ms) latency of hearing a footstep")
+    p.add_argument("--topology", choices=("all", "ring"), default="all",
+                   help="all: every robot hears every other; ring: each hears its two neighbours")
+    p.add_argument("--feet", choices=("LH", "RH", "LF", "RF", "all"), default="LH",
+                   help="which touchdowns a robot hears: one foot, one impulse per gait cycle (default LH), or all four")
+    p.add_argument("--deaf", default=None, metavar="ROBOTS",
+                   help="robots that hear no other robot (letters, e.g. A): a leader the others follow")
+    p.add_argument("--adaptive", default="auto", metavar="WHICH",
+                   help="robots whose CPG retunes its tempo to what it hears (corob.adaptive): auto (the faster "
+                        "ones, default), none, all, or letters")
+    p.add_argument("--input", default="none",
+                   help="a person joins: none (default) | keyboard | mic[:DEVICE] | FILE | metronome[:BPM[:PATTERN]]")
+    p.add_argument("--headless", action="store_true", help="no window, no sound: write the .rrd (auto without a display)")
+    p.add_argument("--realtime", action="store_true", help="with --headless: pace to the wall clock")
+    p.add_argument("--duration", type=checks.DURATION_S, default=None, help="seconds (default: 40 headless, endless in a window)")
+    p.add_argument("--rrd", default=None, help=f"record to this .rrd file (headless default: {DEFAULT_RRD}; with --json none)")
+    p.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
+    p.add_argument("--json", action="store_true",
+                   help="print the measures as one JSON object on the last line (runs the robots uncoupled too)")
+    p.add_argument("--sound", default=None, metavar="WHAT", help="both | beats | steps | off (default: both when an output exists)")
+    p.add_argument("--wav", default=None, metavar="FILE", help="write the footsteps (each robot its own voice) and beats to a .wav")
+    p.add_argument("--show-ui", action="store_true", help="open the window with MuJoCo's own panels")
+    p.add_argument("--i-dc", type=checks.I_DC, default=0.5)
+    p.add_argument("--theta-c", type=checks.THETA_C, default=0.0)
+    p.add_argument("--seed", type=checks.SEED, default=111, help="robot i is seeded seed + 7 i (different starting phases)")
+    p.set_defaults(func=run)
+
+
+def _seeds(seed: int, n: int) -> list[int]:
+    return [int(seed) + 7 * i for i in range(n)]
+
+
+class DuetSession:
+    """An :class:`corob.duet.Ensemble` against the wall clock (``realtime``) or as fast as possible.
+
+    Each decision: the person's onsets (``source``) become impulses every robot hears, at their
+    CPG steps (:class:`app.session.ImpulseQueue`), the ensemble runs its decision, the footsteps
+    go to the speaker in each robot's voice, and the sinks (window, Rerun) get a
+    :class:`app.session.FrameRecord` for the scene with the ensemble's frame as ``rec.ensemble``.
+    Live scores (``nm``, ``nm_index``, ``plv`` between the robots over the last
+    :data:`SCORE_WINDOW_S` s) every ``score_every`` decisions, on a worker thread in real time.
+    """
+
+    def __init__(self, ensemble, scene, source=None, *, seeds, sinks=(), realtime: bool = False,
+                 duration_s: float | None = 40.0, controls=None, sound=None, beat_sound: bool = True,
+                 record_sound: bool = False, score_every: int = 5, stop_when=None, lock=None, keep_s: float = 1200.0):
+        from .session import Controls, ImpulseQueue
+
+        self.ensemble = ensemble
+        self.scene = scene
+        self.source = source
+        self.seeds = list(seeds)
+        self.sinks = list(sinks)
+        self.realtime = realtime
+        self.duration_s = duration_s
+        self.controls = controls or Controls()
+        self.sound = sound
+        self.beat_sound = beat_sound
+        self.record_sound = record_sound
+        self.score_every = score_every
+        self.stop_when = stop_when
+        self.lock = lock
+        self.queue = ImpulseQueue()
+        self.frame = 0
+        self.scores: dict = {}
+        self.compute_times: list[float] = []
+        self.sound_events: list[tuple[float, int]] = []
+        self.person_onsets: list[float] = []
+        self._u: list[np.ndarray] = []  # per decision (n, 12, 4, 3)
+        self._keep = int(round(keep_s / units.DECISION_S))
+        self._t0 = 0.0
+        self._shift = 0.0
+        self._stop = False
+        self._stim = np.zeros(units.STEPS_PER_DECISION)
+        self._scorer = None
+        self._pending = None
+        self.display_delay_s = units.DECISION_S
+        self.resets = 0
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def event(self, text: str, level: str = "INFO") -> None:
+        for s in self.sinks:
+            s.event(text, level)
+
+    def to_session_time(self, perf_t: float) -> float:
+        return perf_t - self._t0
+
+    @property
+    def u(self) -> np.ndarray:
+        """Every robot's CPG states so far, (n, steps, 4, 3)."""
+        if not self._u:
+            return np.zeros((self.ensemble.n, 0, 4, 3))
+        return np.concatenate(self._u, axis=1)
+
+    def _reset(self) -> None:
+        c = self.controls
+        if self.lock is not None:
+            with self.lock():
+                self.ensemble.reset(self.seeds, i_dc=c.i_dc, theta_c=c.theta_c)
+        else:
+            self.ensemble.reset(self.seeds, i_dc=c.i_dc, theta_c=c.theta_c)
+        self._u = []
+
+    def run(self) -> "DuetSession":
+        from .session import DISPLAY_MARGIN_S, pace
+
+        self._reset()
+        offline = None
+        if self.sound is not None and self.realtime and self.sound.start(time.perf_counter()):
+            if not self.sound.wait_ready():
+                self.event(f"sound: the output's timing never settled; {self.sound.status}", "WARN")
+        self._t0 = time.perf_counter()
+        if self.sound is not None and self.sound._clock is not None:
+            self.sound.shift(self._t0 - self.sound._clock.t0)
+        if self.source is not None:
+            if self.realtime:
+                self.source.start(self._t0)
+            else:
+                stream = getattr(self.source, "offline_stream", None)
+                offline = stream() if stream is not None else None
+                if offline is None:
+                    self.queue.push(self.source.offline(self.duration_s or 60.0))
+        latency = float(getattr(self.source, "latency_s", 0.0) or 0.0)
+        self.display_delay_s = units.DECISION_S + latency + DISPLAY_MARGIN_S
+        if self.sound is not None:
+            self.sound.delay_s = self.display_delay_s
+        for s in self.sinks:
+            if hasattr(s, "start"):
+                s.start(self)
+        spd = units.STEPS_PER_DECISION
+        try:
+            while not self._stop and not (self.stop_when is not None and self.stop_when()):
+                t_frame = units.steps_to_s(self.frame * spd)
+                if self.duration_s is not None and t_frame >= self.duration_s - 1e-9:
+                    break
+                behind = 0.0
+                if self.realtime:
+                    p = pace(self.frame, self._t0, time.perf_counter(), latency_s=latency)
+                    if p.sleep_s > 0:
+                        time.sleep(p.sleep_s)
+                    behind = p.behind_s
+                    if p.resync:
+                        self.event(f"compute fell {behind:.2f} s behind real time; clock re-anchored", "WARN")
+                        self._reanchor(behind)
+                    if self.source is not None:
+                        self.queue.push([t - self._shift for t in self.source.poll()])
+                elif offline is not None:
+                    t_next = t_frame + units.DECISION_S
+                    self.queue.push(offline.until(t_next if self.duration_s is None else min(t_next, self.duration_s)))
+                if self.controls.reset_requested:
+                    self.controls.reset_requested = False
+                    self._reset()
+                    self.event("reset")
+                if self.controls.paused and self.realtime:
+                    if self.source is not None:
+                        self.source.poll()
+                    time.sleep(units.DECISION_S)
+                    self._reanchor(units.DECISION_S)
+                    continue
+                self._decision(t_frame, behind)
+        finally:
+            if self.source is not None and self.realtime:
+                self.source.stop()
+            if self.sound is not None:
+                self.sound.stop()
+            if self._scorer is not None:
+                self._scorer.shutdown(wait=True)
+                if self._pending is not None and self._pending.done():
+                    self.scores = self._pending.result()
+        return self
+
+    def _reanchor(self, seconds: float) -> None:
+        self._t0 += seconds
+        self._shift += seconds
+        self.queue.shift(-seconds)
+        if self.sound is not None:
+            self.sound.shift(seconds)
+
+    def _decision(self, t_frame: float, behind: float) -> None:
+        from corob.sonify import BEAT, footstep_kind
+
+        from .session import FrameRecord
+
+        c0 = time.perf_counter()
+        used = self.queue.take(self.frame, self._stim)
+        if not self.controls.stimulus_on:
+            self._stim[:] = 0.0
+            used = []
+        self.person_onsets.extend(used)
+        c = self.controls
+        ens = self.ensemble
+        if self.lock is not None:
+            with self.lock():
+                fr = ens.frame(c.i_dc, c.theta_c, self._stim if used else None)
+        else:
+            fr = ens.frame(c.i_dc, c.theta_c, self._stim if used else None)
+        steps = [(t, footstep_kind(leg, voice=i)) for i, tds in enumerate(fr.touchdowns) for t, leg in tds]
+        beats = [(float(t), BEAT) for t in used]
+        sounds = steps + (beats if self.beat_sound else [])
+        if self.sound is not None and sounds:
+            self.sound.play(sounds)
+        if self.record_sound:
+            self.sound_events.extend(beats + steps)
+        self._u.append(fr.u.copy())
+        if len(self._u) > self._keep:
+            del self._u[0]
+        if self.frame % self.score_every == self.score_every - 1:
+            self._score()
+        compute = time.perf_counter() - c0
+        self.compute_times.append(compute)
+        if self.sinks:
+            self.sinks_frame(fr, used, t_frame, compute, behind)
+        if not fr.upright.all():
+            bad = ", ".join(LETTERS[i] for i in np.flatnonzero(~fr.upright))
+            self.event(f"robot {bad}: simulation unstable; resetting", "ERROR")
+            self._reset()
+            self.resets += 1
+        self.frame += 1
+
+    def sinks_frame(self, fr, used, t_frame: float, compute: float, behind: float) -> None:
+        """Hand one decision to the sinks, as a FrameRecord of the scene (the window's and Rerun's)."""
+        from .session import FrameRecord
+
+        n = self.ensemble.n
+        spd = units.STEPS_PER_DECISION
+        u = np.zeros((spd, 4, 3))
+        k = min(n, 4)
+        u[:, :k, :] = fr.u[:k, :, 0, :]  # the figure's four lines: each robot's LH neurons
+        qsteps = None
+        if fr.qpos_steps is not None:
+            qsteps = self.scene.qpos_steps(fr.qpos_steps)
+        self.scene.set([r.body.data.qpos for r in self.ensemble.robots])
+        rec = FrameRecord(frame=self.frame, t_s=t_frame, stim=fr.stim.max(axis=0), lowpass=np.zeros(spd), u=u,
+                          filter_u=None, targets_rad=np.zeros((3, 4)), joints_rad=np.zeros((3, 4)),
+                          contacts=np.zeros(4, dtype=bool), compute_s=compute, behind_s=behind,
+                          controls={"i_dc": self.controls.i_dc, "theta_c": self.controls.theta_c,
+                                    "stimulus_on": self.controls.stimulus_on},
+                          onsets=tuple(used), qpos_steps=qsteps,
+                          touchdowns=tuple((t, 4 * i + leg) for i, tds in enumerate(fr.touchdowns) for t, leg in tds))
+        rec.ensemble = fr
+        for s in self.sinks:
+            s.frame(rec, self.scores, self.scene)
+
+    def _score(self) -> None:
+        keep = int(round(SCORE_WINDOW_S / units.DECISION_S))
+        u = np.concatenate(self._u[-keep:], axis=1)
+        t0 = units.DECISION_S * (self.frame + 1 - len(self._u[-keep:]))
+        if not self.realtime:
+            self.scores = live_scores(u, t0)
+            return
+        if self._scorer is None:
+            self._scorer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="corob-duet-scores")
+        if self._pending is not None:
+            if not self._pending.done():
+                return
+            self.scores = self._pending.result()
+        self._pending = self._scorer.submit(live_scores, u, t0)
+
+
+def live_scores(u: np.ndarray, t0_s: float) -> dict:
+    """The window's and Rerun's numbers from the last seconds of every robot's gait (n, steps, 4, 3)."""
+    from corob import duet
+
+    out = {"nm": "", "nm_index": 0.0, "plv": 0.0, "sync": 0.0, "periods_s": [0.0] * u.shape[0], "gait_period_s": 0.0}
+    if u.shape[1] < units.s_to_steps(3.0):
+        return out
+    s = duet.scores(u, start_fraction=0.0)
+    # "sync" is what the window's third figure plots first: here the robots' n:m index.
+    out.update(nm=s.nm, nm_index=s.nm_index, plv=s.plv, sync=s.nm_index, periods_s=list(s.periods_s),
+               gait_period_s=s.periods_s[0])
+    return out
+
+
+def _texts(names):
+    def texts(rec, scores):
+        per = scores.get("periods_s") or []
+        left = ["n:m", "n:m index", "PLV"] + [f"{LETTERS[i]} period" for i in range(len(names))] + ["timing"]
+        right = [scores.get("nm") or "-", f"{scores.get('nm_index', 0.0):.2f}", f"{scores.get('plv', 0.0):.2f}"]
+        right += [f"{per[i]:.3f} s" if i < len(per) and per[i] else "-" for i in range(len(names))]
+        right.append("BEHIND REAL TIME by %.0f ms" % (rec.behind_s * 1000) if rec.behind_s > 0.05 else "on time")
+        return "\n".join(left), "\n".join(right)
+
+    return texts
+
+
+def _presets(args):
+    from corob import presets
+
+    names = list(args.preset or DEFAULT_PRESETS)
+    n = args.robots or max(2, len(names))
+    if len(names) > n:
+        raise DuetError(f"--robots {n} but {len(names)} presets given; give at most {n} --preset")
+    if n > MAX_ROBOTS:
+        raise DuetError(f"--robots must be at most {MAX_ROBOTS}")
+    loaded = {}
+    for name in names:
+        if name not in loaded:
+            try:
+                loaded[name] = presets.load(name)
+            except presets.PresetError as e:
+                raise DuetError(str(e)) from None
+    chosen = [loaded[names[i % len(names)]] for i in range(n)]
+    if len(chosen) >= 2 and len({p.body for p in chosen}) > 1:
+        pass  # different bodies are fine: each robot has its own model
+    return chosen
+
+
+def _coupling(args, n):
+    from corob import duet
+
+    deaf = parse_robots(args.deaf, n, "--deaf") if args.deaf else ()
+    return duet.Coupling(strength=float(args.coupling), delay_s=float(args.delay_ms) / 1000.0,
+                         topology=args.topology, feet=args.feet, deaf=deaf, coupled=not args.uncoupled)
+
+
+def _adaptive(args, n):
+    a = str(args.adaptive).strip().lower()
+    if a in ("auto", "none", "all"):
+        return a
+    return parse_robots(args.adaptive, n, "--adaptive")
+
+
+def reference_periods(presets_, adaptive, seeds, duration_s, i_dc, theta_c, person_onsets=()):
+    """Each robot's gait period over the second half of the same run without hearing each other
+    (the same seeds, the same person's onsets): what the coupling changed."""
+    from corob import duet
+
+    robots, _ = duet.ensemble_robots(presets_, adaptive)
+    onsets = np.sort(np.asarray(person_onsets, dtype=float))
+    spd = units.STEPS_PER_DECISION
+
+    def external(j):
+        if not onsets.size:
+            return None
+        out = np.zeros(spd)
+        k = np.floor(onsets / units.STEP_S + 1e-9).astype(int) - j * spd
+        out[k[(k >= 0) & (k < spd)]] = 1.0
+        return out if out.any() else None
+
+    r = duet.run(robots, duration_s, coupling=duet.Coupling(coupled=False), seeds=seeds, i_dc=i_dc,
+                 theta_c=theta_c, external=external)
+    half = r.u.shape[1] // 2
+    return [duet.gait_period_s(r.u[i, half:], t0_s=half * units.STEP_S) for i in range(len(robots))], r
+
+
+def run(args) -> int:
+    from corob import duet
+    from corob.sonify import SoundSet, parse_sound_set
+
+    from .play import _check_wav, _source, _unwrapped
+    from .session import Controls
+    from .viewer import Viewer, display_available
+
+    headless = args.headless
+    if not headless and not display_available():
+        print("corob duet: no display found; running headless (use --headless to say so, or run under xvfb-run)",
+              file=sys.stderr)
+        headless = True
+    if args.realtime and not headless:
+        raise DuetError("--realtime is for --headless runs; the window always runs in real time")
+    try:
+        sounds = parse_sound_set(args.sound) if args.sound is not None else SoundSet.BOTH
+    except ValueError as e:
+        raise DuetError(str(e)) from None
+    wav = _check_wav(args.wav)
+    rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn and not args.json else None)
+    if rrd is not None:
+        from .rerun_log import check_rrd
+
+        check_rrd(rrd)
+    chosen = _presets(args)
+    n = len(chosen)
+    coupling = _coupling(args, n)
+    adaptive = _adaptive(args, n)
+    realtime = True if not headless else args.realtime
+    text = args.input
+    if text != "none" and not realtime and (text == "keyboard" or text.startswith("mic")):
+        raise DuetError(f"--input {text} needs real time: a window, or --headless --realtime")
+    robots, adapting = duet.ensemble_robots(chosen, adaptive)
+    ens = duet.Ensemble(robots, coupling, record_steps=not headless)
+    scene = duet.Scene([r.body for r in robots])
+    names = [p.name for p in chosen]
+    source = None
+    if text != "none":
+        source = _source(text, min(p.t0_s for p in chosen if p.t0_s) if any(p.t0_s for p in chosen) else None,
+                         args.seed, headless=headless)
+    duration = args.duration if args.duration is not None else (40.0 if headless else None)
+    seeds = _seeds(args.seed, n)
+    sinks = []
+    logger = None
+    if rrd or args.spawn:
+        from .rerun_log import DuetLogger
+
+        logger = DuetLogger(scene, names, rrd=rrd, spawn=args.spawn)
+        sinks.append(logger)
+    controls = Controls(i_dc=args.i_dc, theta_c=args.theta_c)
+    speaker = None
+    if not headless and sounds is not SoundSet.OFF:
+        from .sound import SoundOut
+
+        speaker = SoundOut(sounds)
+    session = DuetSession(ens, scene, source, seeds=seeds, sinks=sinks, realtime=realtime, duration_s=duration,
+                          controls=controls, sound=speaker,
+                          beat_sound=bool(getattr(_unwrapped(source), "needs_clicks", False)),
+                          record_sound=wav is not None)
+    viewer = terminal = None
+
+    def on_key(key):
+        msg = controls.apply(key)
+        if msg:
+            session.event(msg)
+
+    tap = getattr(source, "tap", None)
+    who = ", ".join(f"{LETTERS[i]} {names[i]} (T0 {chosen[i].t0_s:.3f} s{', adaptive' if i in adapting else ''})"
+                    for i in range(n))
+    how = ("uncoupled" if args.uncoupled else
+           f"coupling {args.coupling:g}, {args.topology}, feet {args.feet}, latency {100 + args.delay_ms:g} ms"
+           + (f", deaf {args.deaf}" if args.deaf else ""))
+    if not headless:
+        try:
+            viewer = Viewer(scene, on_tap=tap, on_key=on_key, show_ui=args.show_ui, texts=_texts(names),
+                            title_lines=[f"corob duet: {who}", how, f"input: {source.name if source else 'none'}"],
+                            figures=(("heard impulses (any robot)", ["impulse", ""]),
+                                     ("each robot's LH leg neuron u_A", [LETTERS[i] for i in range(min(n, 4))]),
+                                     ("between the robots: n:m index, PLV", ["n:m index", "PLV"])))
+        except RuntimeError:
+            if logger is not None:
+                logger.discard()
+            raise
+        session.sinks.append(viewer)
+        session.lock = viewer.lock
+        session.stop_when = lambda: not viewer.running
+    elif args.realtime and text == "keyboard":
+        from .keyboard import KeyboardInputError, TerminalTaps
+
+        try:
+            terminal = TerminalTaps(on_tap=tap, on_key=on_key)
+            terminal.start()
+        except KeyboardInputError as e:
+            raise DuetError(str(e)) from None
+    print(f"corob duet: {who}; {how}" + (f"; recording {rrd}" if rrd else ""), file=sys.stderr)
+    try:
+        session.run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if terminal is not None:
+            terminal.stop()
+        if logger is not None:
+            logger.close()
+        if viewer is not None:
+            viewer.close()
+        if wav is not None:
+            from corob.sonify import mix, write_wav
+
+            t_end = session.frame * units.DECISION_S
+            write_wav(wav, mix(session.sound_events, t_end + 0.1,
+                               sounds=sounds if sounds is not SoundSet.OFF else SoundSet.BOTH))
+            print(f"corob duet: wrote {wav} ({t_end:.1f} s)", file=sys.stderr)
+    ct = session.compute_times
+    u = session.u
+    final = duet.scores(u) if u.shape[1] >= units.s_to_steps(4.0) else None
+    if ct:
+        print(f"corob duet: {session.frame * units.DECISION_S:.1f} s simulated, {n} robots; compute per 0.1 s frame "
+              f"median {np.median(ct) * 1000:.2f} ms, 99th percentile {np.percentile(ct, 99) * 1000:.2f} ms"
+              + (f"; second half n:m {final.nm or '-'} index {final.nm_index:.3f}, PLV {final.plv:.3f}" if final else ""),
+              file=sys.stderr)
+    if args.json:
+        t_run = session.frame * units.DECISION_S
+        free, _ = reference_periods(chosen, adaptive, seeds, t_run, args.i_dc, args.theta_c, session.person_onsets) \
+            if t_run >= 4.0 else ([0.0] * n, None)
+        out = {
+            "robots": [{"name": LETTERS[i], "preset": names[i], "t0_s": chosen[i].t0_s, "adaptive": i in adapting,
+                        "period_s": final.periods_s[i] if final else 0.0, "period_uncoupled_s": free[i]}
+                       for i in range(n)],
+            "nm": final.nm if final else "", "nm_index": final.nm_index if final else 0.0,
+            "plv": final.plv if final else 0.0,
+            "pairs": [{"a": LETTERS[p.a], "b": LETTERS[p.b], "nm": p.nm, "nm_index": p.index, "plv": p.plv}
+                      for p in (final.pairs if final else ())],
+            "periods_s": {LETTERS[i]: {"coupled": final.periods_s[i] if final else 0.0, "uncoupled": free[i]}
+                          for i in range(n)},
+            "coupled": not args.uncoupled, "coupling": args.coupling, "delay_ms": args.delay_ms,
+            "latency_ms": 1000 * duet.LATENCY_S + args.delay_ms, "topology": args.topology, "feet": args.feet,
+            "deaf": [LETTERS[i] for i in coupling.deaf], "duration_s": t_run, "seeds": seeds,
+            "resets": session.resets,
+            "compute_ms_p99": float(np.percentile(ct, 99) * 1000) if ct else 0.0,
+        }
+        print(json.dumps(out))
+    return 0
