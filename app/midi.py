@@ -112,7 +112,7 @@ def midi_events(path, events: str = "onsets") -> tuple[np.ndarray, float]:
     k = 0
     while True:
         bt = k * mid.ticks_per_beat
-        tk, ts, tp = max((c for c in changes if c[0] <= bt), key=lambda c: c[0])
+        tk, ts, tp = [c for c in changes if c[0] <= bt][-1]  # the latest change (one at tick 0 replaces the default)
         b = ts + mido.tick2second(bt - tk, mid.ticks_per_beat, tp)
         if b > onsets[-1] + 1e-9:
             break

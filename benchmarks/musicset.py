@@ -277,7 +277,7 @@ def pop_groove(cache: Path, bpm: float, bars: int = 8) -> Piece:
         raise RuntimeError(why)
     cache = Path(cache)
     cache.mkdir(parents=True, exist_ok=True)
-    name = f"pop{bpm:g}"
+    name = f"pop{bpm:g}" + ("" if bars == 8 else f"-{bars}bars")
     mid, wav = cache / f"{name}.mid", cache / f"{name}.wav"
     if not wav.exists():
         _write_midi(mid, _drums(bars) + _bass(bars) + _chords(bars), [(0, bpm)], end_beat=4 * bars + 2)
