@@ -296,7 +296,7 @@ class DuetSession:
         spd = units.STEPS_PER_DECISION
         u = np.zeros((spd, 4, 3))
         k = min(n, 4)
-        u[:, :k, :] = fr.u[:k, :, 0, :]  # the figure's four lines: each robot's LH neurons
+        u[:, :k, :] = fr.u[:k, :, 0, :].transpose(1, 0, 2)  # the figure's four lines: each robot's LH neurons
         qsteps = None
         if fr.qpos_steps is not None:
             qsteps = self.scene.qpos_steps(fr.qpos_steps)

@@ -1,0 +1,90 @@
+"""``corob duet`` headless: the --json last line, the .rrd's entities read back with Rerun's reader,
+the footsteps in the --wav in each robot's voice, and one-line errors for bad options."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import wave
+
+import numpy as np
+import pytest
+
+rr = pytest.importorskip("rerun")
+pytest.importorskip("datafusion")
+
+
+def _duet(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "app.cli", "duet", "--headless", *args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("duet")
+    rrd, wav = tmp / "duet.rrd", tmp / "duet.wav"
+    p = _duet("--duration", "6", "--json", "--rrd", str(rrd), "--wav", str(wav), "--delay-ms", "20")
+    assert p.returncode == 0, p.stderr
+    return p, rrd, wav
+
+
+def test_json_is_the_last_line_with_the_measures(short_run):
+    p, _, _ = short_run
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    for key in ("nm", "nm_index", "plv", "periods_s", "robots", "latency_ms"):
+        assert key in out
+    assert set(out["periods_s"]) == {"A", "B"}
+    for x in "AB":
+        assert out["periods_s"][x]["coupled"] > 0 and out["periods_s"][x]["uncoupled"] > 0
+    assert out["periods_s"]["A"]["uncoupled"] == pytest.approx(0.233, abs=0.02)
+    assert out["latency_ms"] == pytest.approx(120.0)
+    assert 0.0 <= out["nm_index"] <= 1.0 and [r["adaptive"] for r in out["robots"]] == [True, False]
+
+
+def test_the_recording_holds_both_robots_and_the_measures(short_run):
+    _, rrd, _ = short_run
+    with rr.server.Server(host="127.0.0.1", datasets={"rec": [str(rrd)]}) as server:
+        ds = server.client().get_dataset("rec")
+        df = ds.reader(index="sim_time").to_pandas()
+    cols = set(df.columns)
+    for x in "AB":
+        for entity in ("neurons/cpg", "stimulus/impulse", "footsteps"):
+            assert f"/robots/{x}/{entity}:Scalars:scalars" in cols, (x, entity)
+    for entity in ("duet/nm_index", "duet/plv", "duet/period_s", "status/compute_ms"):
+        assert f"/{entity}:Scalars:scalars" in cols, entity
+    assert any(c.startswith("/world/robot/r1/base") for c in cols)
+    heard = df[["/robots/A/stimulus/impulse:Scalars:scalars"]].dropna()
+    values = np.array([np.asarray(v, dtype=float)[0] for v in heard.iloc[:, 0]])
+    assert values.size == 720 and set(np.unique(values)) <= {0.0, 0.5} and (values > 0).sum() >= 10
+
+
+def test_the_wav_has_both_voices(short_run):
+    _, _, wav = short_run
+    with wave.open(str(wav)) as w:
+        rate = w.getframerate()
+        x = np.frombuffer(w.readframes(w.getnframes()), dtype="<i2").astype(float) / 32767
+    assert x.size == pytest.approx(6.1 * rate, rel=0.01)
+    spec = np.abs(np.fft.rfft(x))
+    f = np.fft.rfftfreq(x.size, 1 / rate)
+
+    def energy(lo, hi):
+        return spec[(f >= lo) & (f < hi)].sum()
+
+    # Voice 0's LH knock is 196 Hz, voice 1's (robot B) 1.5 x: 294 Hz; both feet sound.
+    assert energy(180, 210) > 0.05 * spec.sum() / 10 and energy(280, 310) > 0.05 * spec.sum() / 10
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--deaf", "Z"], "--deaf 'Z': name robots by letter, A, B"),
+    (["--coupling", "-1"], "--coupling"),
+    (["--robots", "1"], "--robots"),
+    (["--preset", "no-such-preset"], "no-such-preset"),
+    (["--input", "keyboard"], "needs real time"),
+])
+def test_bad_options_are_one_line_errors(args, words, tmp_path):
+    p = _duet("--duration", "1", "--rrd", str(tmp_path / "x.rrd"), *args, timeout=120)
+    assert p.returncode == 2, p.stderr
+    lines = [ln for ln in p.stderr.strip().splitlines() if ln.strip()]
+    assert words in lines[-1] and len(lines) <= 3
+    assert "Traceback" not in p.stderr
