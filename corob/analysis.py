@@ -64,6 +64,7 @@ __all__ = [
     "limb_locking",
     "stimulated_run_scores",
     "UPRIGHT_H",
+    "is_upright",
     "MIN_SWING_RATIO",
 ]
 
@@ -604,11 +605,22 @@ def leg_swing(u, *, start_fraction: float = 0.5) -> float:
     return float(np.ptp(h, axis=0).mean()) if h.shape[0] else 0.0
 
 
-#: "Upright": the mean normalised height above this (docs/model.md §6.3, 5).
+#: "Upright": every mean normalised height at least this (docs/model.md §5; :func:`is_upright`).
 UPRIGHT_H = 0.75
 #: "Entrains rather than silences": the gait's swing under the beats at least this share of
 #: its free swing (below it the filter has stopped the walk and Q locks on the ripple).
 MIN_SWING_RATIO = 0.5
+
+
+def is_upright(height, min_height: float = UPRIGHT_H) -> bool:
+    """corob's one upright rule: every normalised height H (a number, or one per ratio, stage or run) >= ``min_height``.
+
+    It is the paper's rule for filters (docs/model.md §5, "all >= 0.75"); the paper's count of upright
+    CPGs in its own data (strictly above 0.75, docs/model.md §6.3) is reproduced by
+    :func:`corob.paperstats.upright_mask` only.  False for an empty sequence or a NaN height.
+    """
+    h = np.atleast_1d(np.asarray(height, dtype=np.float64))
+    return bool(h.size) and bool(np.all(h >= min_height))
 
 
 def swing_ratio(swing, free_swing) -> float:

@@ -68,7 +68,7 @@ def _champions_embodied(champs, args) -> int:
         res = evaluate_cpg(c.genome, b, seed=args.seed, repeats=args.repeats)
         ev = res.median_evaluation
         dis = cpg_properties([c.genome], i_dc=0.5, seed=args.seed)[0]
-        upright = bool(ev.stages) and all(s.height > analysis.UPRIGHT_H for s in ev.stages)
+        upright = analysis.is_upright([s.height for s in ev.stages])
         rows.append({"name": c.name, "body": c.body, "F": [round(x, 3) for x in res.fitness],
                      "paper_F": [round(x, 3) for x in recorded[(c.body, c.run)][tuple(c.genome.alleles)]],
                      "upright": upright, "walks": upright and abs(ev.stages[2].y_m) > 0.5,

@@ -163,7 +163,7 @@ def default_name() -> str:
 
 def entrains_upright(filter_scores: dict | None, min_height: float = UPRIGHT_H,
                      min_swing: float = MIN_SWING_RATIO) -> bool:
-    """A preset's filter scores are upright at every ratio (H above ``min_height``) and, where measured,
+    """A preset's filter scores are upright at every ratio (:func:`corob.analysis.is_upright`) and, where measured,
     keep at least ``min_swing`` of the free swing under the beats at every ratio.
 
     The swing guard keeps out filters that win Q by silencing the CPG (:func:`corob.analysis.gait_kept`).
@@ -171,7 +171,7 @@ def entrains_upright(filter_scores: dict | None, min_height: float = UPRIGHT_H,
     fs = filter_scores
     if not fs:
         return False
-    if min(fs["H"]) <= min_height:
+    if not analysis.is_upright(fs["H"], min_height):
         return False
     return "swing_ratio" not in fs or min(fs["swing_ratio"]) >= min_swing
 
@@ -254,7 +254,7 @@ def best_filter_record(records, min_height: float = UPRIGHT_H):
     """
     rows = sorted(records, key=lambda r: sum(r.fitness[1::2]) / len(r.fitness[1::2]))  # stable: file order on ties
     for k, r in enumerate(reversed(rows), start=1):
-        if all(h >= min_height for h in r.fitness[0::2]):
+        if analysis.is_upright(r.fitness[0::2], min_height):
             return k, r
     return None
 

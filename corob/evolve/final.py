@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from corob import analysis
-from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
+from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H, is_upright
 from corob.evolve import parallel
 from corob.evolve.engine import write_json_atomic, load_run, measured_free_swing
 from corob.evolve.select import select_fm, unique_genomes
@@ -119,7 +119,7 @@ def finalize(out, *, repeats: int | None = None, seed: int = 111, workers: int |
             {"m": p.m, "z": p.z, "alleles": list(p.alleles), "fitness": list(p.fitness),
              "period_s": by_genome[p.alleles]["period_s"], "gait": by_genome[p.alleles]["gait"]} for p in picks]}
     else:
-        ok = [r for r in rows if min(r["H"]) >= UPRIGHT_H and min(r["swing_ratio"]) >= MIN_SWING_RATIO]
+        ok = [r for r in rows if is_upright(r["H"]) and min(r["swing_ratio"]) >= MIN_SWING_RATIO]
         best = max(ok, key=lambda r: r["mean_q"]) if ok else None
         result = {"stage": "filter", "rule": FILTER_RULE, "free_swing": extra[0],
                   "picks": [] if best is None else [best]}
