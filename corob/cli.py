@@ -339,7 +339,7 @@ def _cmd_evolve(args) -> int:
             if t0 <= 0:
                 raise UsageError("this CPG has no natural period on this body; a filter cannot be evolved for it")
         free = None
-        if args.objective == "gait":
+        if args.objective in ("gait", "tempo"):
             from corob.evolve.engine import measured_free_swing
 
             free = measured_free_swing(cpg, args.body, args.surrogate)
@@ -347,7 +347,7 @@ def _cmd_evolve(args) -> int:
                 raise UsageError("this CPG does not oscillate on its own, so it has no gait to keep; "
                                  "use --objective paper")
         cfg = EvolutionConfig.paper_filter(cpg=tuple(cpg.alleles), t0_s=t0, surrogate=args.surrogate,
-                                           free_swing=free, **common)
+                                           free_swing=free, tempo=args.objective == "tempo", **common)
     st = evolve(cfg, args.out, workers=args.workers, backend=args.backend, address=args.address)
     print(f"{args.out}: {st.generation + 1} generations, {st.evaluations} evaluations in {st.wall_s:.0f} s; "
           f"next: corob select {args.out}")
@@ -425,12 +425,9 @@ def _cmd_presets(args) -> int:
     if args.set_default:
         return _report_default(None)
     if args.adaptive:
-        out = presets.search_path()[0] / "corob" if presets.search_path() else None
-        if out is None:
-            raise UsageError("no presets/ folder found; set COROB_PRESETS to one")
-        path = presets.build_adaptive_preset(args.adaptive, out, repeats=args.repeats)
+        path = presets.build_adaptive_preset(args.adaptive, repeats=args.repeats)
         print(f"wrote {path}")
-        return _report_default(out.parent)
+        return _report_default(path.parent.parent)
     if args.record_tempo:
         names = presets.available() if args.record_tempo == "all" else args.record_tempo.split(",")
         for n in names:
@@ -598,9 +595,11 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
             sp.add_argument("--t0", type=checks.T0_S, default=None, help="its natural period in s (default: measured)")
             sp.add_argument("--surrogate", choices=("disembodied",), default=None,
                            help="score filters on the disembodied CPG (fast); re-score embodied with corob select")
-            sp.add_argument("--objective", choices=("gait", "paper"), default="gait",
+            sp.add_argument("--objective", choices=("gait", "paper", "tempo"), default="gait",
                             help="gait (default): H_k Q_k times the share of the free leg swing kept under the "
-                                 "beats, so filters entrain the gait rather than silence it; paper: H_k Q_k")
+                                 "beats, so filters entrain the gait rather than silence it; paper: H_k Q_k; "
+                                 "tempo: gait's objective at three stimulus periods drawn afresh each generation "
+                                 "across both tempo ranges (0.5-2.0 x T0, 60-200 BPM), picked by coverage")
         sp.set_defaults(func=_cmd_evolve)
     sp = evs.add_parser("resume", help="continue a run from its checkpoint")
     sp.add_argument("run")

@@ -308,8 +308,8 @@ def record_tempo(name: str, *, repeats: int = 3) -> Path:
     return p.path
 
 
-def build_adaptive_preset(name: str, out_dir, *, settings=None, repeats: int = 5, tempo_repeats: int = 3) -> Path:
-    """``out_dir/<name>-adaptive.json``: preset ``name`` played with corob's adaptive time scale.
+def build_adaptive_preset(name: str, out_dir=None, *, settings=None, repeats: int = 5, tempo_repeats: int = 3) -> Path:
+    """``out_dir/<name>-adaptive.json`` (default: beside preset ``name``): it, played with corob's adaptive time scale.
 
     The same CPG and filter; ``play.adaptive`` holds ``settings`` (default
     :class:`corob.adaptive.AdaptiveTimeScale` with the preset's T0 as its base period); the
@@ -325,14 +325,16 @@ def build_adaptive_preset(name: str, out_dir, *, settings=None, repeats: int = 5
         raise PresetError(f"preset {name} has no filter or no natural period: nothing to adapt to")
     settings = settings or AdaptiveTimeScale(base_period_s=src.t0_s)
     m = measure(src.cpg, src.filter, src.body, repeats=repeats, adaptive=settings)
-    p = replace(src, name=f"{name}-adaptive", filter_scores=m["filter_scores"], paper=None,
+    # Beside its source (a paper champion stays with the paper's, keeping their recorded figures).
+    p = replace(src, name=f"{name}-adaptive", filter_scores=m["filter_scores"],
                 play={"adaptive": settings.to_json()}, path=None,
-                provenance={"source": f"preset {name} with corob's adaptive time scale (corob.adaptive)",
+                provenance={"source": f"{src.provenance.get('source', name)}; preset {name} played with corob's "
+                                      f"adaptive time scale (corob.adaptive)",
                             "command": f"corob presets --adaptive {name}", "seed": 111,
                             "corob_version": __version__, "from": src.provenance},
                 notes=f"{name}'s CPG and filter; the CPG's time scale adapts to the beat (play.adaptive).")
     p = replace(p, tempo=tempo.coverage_record(tempo.preset_tempo_map(p, repeats=tempo_repeats)))
-    return p.save(Path(out_dir) / f"{p.name}.json")
+    return p.save(Path(out_dir if out_dir is not None else src.path.parent) / f"{p.name}.json")
 
 
 def build_paper_presets(out_dir, *, seed: int = 111, repeats: int = 5, names=None) -> list[Path]:

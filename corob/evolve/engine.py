@@ -19,6 +19,7 @@ uninterrupted run.
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import time
@@ -35,7 +36,7 @@ from corob.genome import ALLELE_MAX, ALLELE_MIN, CPG_LENGTH, FILTER_LENGTH, Geno
 from corob.evolve import parallel
 
 __all__ = ["EvolutionConfig", "RunState", "evolve", "resume", "load_run", "vary", "select_nsga3",
-           "eval_seed", "CHECKPOINT", "EvolutionError", "check_run_folder"]
+           "eval_seed", "CHECKPOINT", "EvolutionError", "check_run_folder", "generation_ratios", "tempo_range"]
 
 CHECKPOINT = "checkpoint.json"
 CONFIG = "config.json"
@@ -65,6 +66,10 @@ class EvolutionConfig:
     ``free_swing`` (the CPG's free leg swing, measured as the evaluation measures it) turns on
     corob's gait-keeping objective, H_k Q_k min(1, swing_k / free_swing): the paper's objective
     (``None``) is maximised by filters that silence the CPG (:func:`corob.analysis.gait_kept`).
+    ``tempo`` turns on corob's broad-tempo objective: each generation draws three fresh stimulus
+    ratios (:func:`generation_ratios`, seeded by seed and generation), one in each third (log) of
+    the range both tempo ranges span (0.5-2.0 x T0 and 60-200 BPM), and scores the whole
+    population and its offspring on them, so evolution cannot specialise on a grid.
     """
 
     stage: str = "cpg"
@@ -86,6 +91,7 @@ class EvolutionConfig:
     jitter: float = 0.02
     surrogate: str | None = None
     free_swing: float | None = None
+    tempo: bool = False
 
     def __post_init__(self):
         if self.stage not in ("cpg", "filter"):
@@ -113,6 +119,8 @@ class EvolutionConfig:
             raise EvolutionError("the disembodied surrogate is for the filter stage only")
         elif self.free_swing is not None:
             raise EvolutionError("free_swing (the gait-keeping objective) is for the filter stage only")
+        if self.tempo and self.stage != "filter":
+            raise EvolutionError("the broad-tempo objective (tempo) is for the filter stage only")
 
     @classmethod
     def paper_filter(cls, **kw) -> "EvolutionConfig":
@@ -148,6 +156,25 @@ class EvolutionConfig:
         if unknown:
             raise EvolutionError(f"unknown configuration fields {sorted(unknown)}")
         return cls(**d)
+
+
+def tempo_range(t0_s: float) -> tuple[float, float]:
+    """The stimulus ratios both tempo ranges span for a CPG of natural period ``t0_s``: 0.5-2.0 x T0 and 60-200 BPM."""
+    return min(0.5, 0.3 / t0_s), max(2.0, 1.0 / t0_s)
+
+
+def generation_ratios(cfg: "EvolutionConfig", generation: int) -> tuple:
+    """The ratios a generation is scored at: ``cfg.ratios``, or with ``cfg.tempo`` three drawn afresh.
+
+    One ratio log-uniform in each third of :func:`tempo_range`, from a generator seeded by
+    (seed, generation): the same run draws the same ratios, a new generation new ones.
+    """
+    if not cfg.tempo:
+        return tuple(cfg.ratios)
+    lo, hi = (math.log(x) for x in tempo_range(cfg.t0_s))
+    edges = np.linspace(lo, hi, 4)
+    rng = _rng(cfg.seed, generation, 2)
+    return tuple(float(math.exp(rng.uniform(edges[k], edges[k + 1]))) for k in range(3))
 
 
 def measured_free_swing(cpg, body: str, surrogate: str | None) -> float:
@@ -374,7 +401,8 @@ def _progress(state: RunState, rate: float) -> None:
     row = state.logbook[-1]
     cfg = state.config
     tag = "HQG" if cfg.free_swing is not None else "HQ"  # G: times the gait kept
-    names = [f"F{k + 1}" for k in range(4)] if cfg.stage == "cpg" else [f"{tag}@{r:g}" for r in cfg.ratios]
+    names = ([f"F{k + 1}" for k in range(4)] if cfg.stage == "cpg" else
+             [f"{tag}@{r:.2f}" for r in generation_ratios(cfg, state.generation)])
     best = "  ".join(f"{n} {v:7.3f}" for n, v in zip(names, row["max"]))
     tty = sys.stderr.isatty()
     last = state.generation + 1 == state.config.generations
@@ -396,7 +424,7 @@ def evolve(cfg: EvolutionConfig, out, *, workers: int | None = None, backend: st
         write_json_atomic(out / CONFIG, cfg.to_json())
         seeds = [eval_seed(cfg.seed, 0, i) for i in range(cfg.pop)]
         t = time.perf_counter()
-        results = pool.evaluate(cfg, 0, pop, seeds)
+        results = pool.evaluate(replace(cfg, ratios=generation_ratios(cfg, 0)), 0, pop, seeds)
         dt = time.perf_counter() - t
         fit = [list(r.fitness) for r in results]
         state = RunState(cfg, 0, pop, fit, seeds, [_log_row(0, len(pop), fit, dt)], len(pop), dt,
@@ -433,15 +461,24 @@ def _continue(state: RunState, out: Path, pool, progress: bool, stop_after: int 
             kids = vary(state.population, cfg.cxpb, cfg.indpb, _rng(cfg.seed, gen, 0))
             seeds = [eval_seed(cfg.seed, gen, i) for i in range(len(kids))]
             t = time.perf_counter()
-            results = pool.evaluate(cfg, gen, kids, seeds)
+            if cfg.tempo:
+                # Fresh ratios every generation: parents and offspring are scored on the same ones.
+                gcfg = replace(cfg, ratios=generation_ratios(cfg, gen))
+                both = state.population + kids
+                seeds = [eval_seed(cfg.seed, gen, i) for i in range(len(both))]
+                results = pool.evaluate(gcfg, gen, both, seeds)
+                fitness = [list(r.fitness) for r in results]
+                all_seeds = seeds
+            else:
+                results = pool.evaluate(cfg, gen, kids, seeds)
+                fitness = state.fitness + [list(r.fitness) for r in results]
+                all_seeds = state.seeds + seeds
             dt = time.perf_counter() - t
             alleles = state.population + kids
-            fitness = state.fitness + [list(r.fitness) for r in results]
-            all_seeds = state.seeds + seeds
             sel_seed = int(np.random.SeedSequence([cfg.seed, gen, 1]).generate_state(1)[0])
             keep = select_nsga3(alleles, fitness, cfg.pop, ref_points, sel_seed)
             state = RunState(cfg, gen, [alleles[i] for i in keep], [fitness[i] for i in keep],
-                             [all_seeds[i] for i in keep], state.logbook, state.evaluations + len(kids),
+                             [all_seeds[i] for i in keep], state.logbook, state.evaluations + len(results),
                              state.wall_s + dt, state.unstable + sum(r.unstable is not None for r in results))
             state.logbook = state.logbook + [_log_row(gen, len(kids), state.fitness, dt)]
             save(state, out)

@@ -9,6 +9,9 @@ Fitness found during evolution is a single noisy draw that NSGA-III rewards for 
   median of 5; the best filter is the one with the highest mean Q whose H is at least
   0.75 at every ratio (docs/model.md §5) and whose gait keeps at least half its free swing under the
   beats at every ratio (corob: a filter that silences the CPG scores Q = 1 on the ripple).
+  A broad-tempo run (``tempo``) is screened on a dense grid of both tempo ranges, its best 8
+  re-evaluated with the embodied tempo map as well, and the pick is the one that locks at the
+  most tempos (:func:`tempo_rank`).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from corob.evolve import parallel
 from corob.evolve.engine import write_json_atomic, load_run, measured_free_swing
 from corob.evolve.select import select_fm, unique_genomes
 
-__all__ = ["finalize", "screen_filters", "FINAL", "PICKS", "FILTER_RULE"]
+__all__ = ["finalize", "screen_filters", "screen_tempo", "tempo_rank", "FINAL", "PICKS", "FILTER_RULE", "TEMPO_RULE"]
 
 FINAL = "final.json"
 PICKS = "picks.json"
@@ -53,6 +56,52 @@ def _reeval_filter(task):
     return {"alleles": list(alleles), "ratios": list(fr.ratios), "H": list(fr.height), "T_out_s": list(fr.t_out_s),
             "Q": list(fr.q), "sigma0": fr.sigma0, "mean_q": float(np.mean(fr.q)),
             "swing_ratio": [analysis.swing_ratio(w, free_swing) for w in fr.swing]}
+
+
+#: A broad-tempo run's final screen (surrogate) and its embodied re-evaluation: ratios per range.
+TEMPO_SCREEN = 40
+TEMPO_RULE = (f"most tempos locked (the worse of 0.5-2.0 x T0 and 60-200 BPM, then their mean), then mean Q, "
+              f"among those with H >= {UPRIGHT_H} and swing ratio >= {MIN_SWING_RATIO} at the five ratios")
+
+
+def _tempo_screen_ratios(cfg) -> np.ndarray:
+    """A dense log grid over both tempo ranges (:func:`corob.evolve.engine.tempo_range`), as ratios of T0."""
+    from corob.evolve.engine import tempo_range
+
+    lo, hi = tempo_range(cfg.t0_s)
+    return np.geomspace(lo, hi, TEMPO_SCREEN)
+
+
+def screen_tempo(cfg, genomes, *, seed: int = 111) -> list[tuple]:
+    """A broad-tempo run's screen: per filter (share of a dense grid scored >= 0.9, mean score), disembodied.
+
+    The score at a ratio is the run's objective (Q times the gait kept); one batch per ratio.
+    """
+    from corob.disembodied import filter_scores
+    from corob.tempo import MIN_Q
+
+    ratios = tuple(float(r) for r in _tempo_screen_ratios(cfg))
+    sc = filter_scores(cfg.cpg, genomes, t0_s=cfg.t0_s, ratios=ratios, seeds=[seed] * len(genomes))
+    obj = np.asarray([x.objectives(cfg.free_swing) for x in sc], dtype=float)  # (filters, ratios)
+    return [(float(np.mean(o >= MIN_Q)), float(np.mean(o))) for o in obj]
+
+
+def _reeval_tempo(task):
+    """The five-ratio re-evaluation of :func:`_reeval_filter`, plus the embodied tempo map (one run a tempo)."""
+    from corob import tempo
+
+    row = _reeval_filter(task)
+    cfg, alleles, seed = task[0], task[1], task[2]
+    tm = tempo.tempo_map(cfg.cpg, alleles, parallel.worker_body(cfg.body), t0_s=cfg.t0_s, seed=seed, repeats=1)
+    row.update(coverage={r: tm.coverage(r) for r in ("ratio", "bpm")}, tempo_mean_q=tm.mean_q(),
+               median_lock_beats=tm.median_lock_beats())
+    return row
+
+
+def tempo_rank(row) -> tuple:
+    """The broad-tempo pick order: the worse range's coverage, the mean coverage, then the mean Q over the map."""
+    c = row["coverage"]
+    return (min(c["ratio"], c["bpm"]), (c["ratio"] + c["bpm"]) / 2, row["tempo_mean_q"], row["mean_q"])
 
 
 def screen_filters(cfg, genomes, *, seed: int = 111, repeats: int = 3) -> list[float]:
@@ -90,10 +139,14 @@ def finalize(out, *, repeats: int | None = None, seed: int = 111, workers: int |
     cfg = state.config
     genomes, fits = unique_genomes(state.population, state.fitness)
     surrogate_filter = cfg.stage == "filter" and cfg.surrogate == "disembodied"
+    tempo_run = cfg.stage == "filter" and cfg.tempo
     if top is None and surrogate_filter:
-        top = 20
+        top = 8 if tempo_run else 20  # a tempo map is 34 embodied runs a filter
     if top is not None:
-        if surrogate_filter:
+        if surrogate_filter and tempo_run:
+            score = screen_tempo(cfg, genomes, seed=seed)
+            order = sorted(range(len(genomes)), key=lambda i: score[i], reverse=True)[:top]
+        elif surrogate_filter:
             score = screen_filters(cfg, genomes, seed=seed)
             order = sorted(range(len(genomes)), key=lambda i: -score[i])[:top]
         else:
@@ -105,7 +158,7 @@ def finalize(out, *, repeats: int | None = None, seed: int = 111, workers: int |
         fn, extra = _reeval_cpg, ()
     else:
         # The embodied free gait the swing under the beats is compared with.
-        fn, extra = _reeval_filter, (measured_free_swing(cfg.cpg, cfg.body, None),)
+        fn, extra = (_reeval_tempo if cfg.tempo else _reeval_filter), (measured_free_swing(cfg.cpg, cfg.body, None),)
     tasks = [(cfg, list(g), seed, repeats, *extra) for g in genomes]
     with parallel.make_pool(workers, backend, address) as pool:
         rows = pool.map(fn, tasks)
@@ -120,8 +173,8 @@ def finalize(out, *, repeats: int | None = None, seed: int = 111, workers: int |
              "period_s": by_genome[p.alleles]["period_s"], "gait": by_genome[p.alleles]["gait"]} for p in picks]}
     else:
         ok = [r for r in rows if is_upright(r["H"]) and min(r["swing_ratio"]) >= MIN_SWING_RATIO]
-        best = max(ok, key=lambda r: r["mean_q"]) if ok else None
-        result = {"stage": "filter", "rule": FILTER_RULE, "free_swing": extra[0],
+        best = max(ok, key=tempo_rank if cfg.tempo else (lambda r: r["mean_q"])) if ok else None
+        result = {"stage": "filter", "rule": TEMPO_RULE if cfg.tempo else FILTER_RULE, "free_swing": extra[0],
                   "picks": [] if best is None else [best]}
     write_json_atomic(out / PICKS, result)
     return result
