@@ -330,3 +330,51 @@ def test_corob_play_inputs_list_events_and_midi_file(music, capsys, tmp_path):
                  "--rrd", str(rrd)]) == 0
     err = capsys.readouterr().err
     assert "MIDI file drums.mid (49 notes)" in err and rrd.exists()
+
+
+# -- the microphone: a song through PulseAudio's null sink (.ci/audio-setup.sh) ------------------
+
+def test_microphone_beats_of_a_song_played_through_the_null_sink(music, tmp_path):
+    import os
+    import time
+
+    from test_app_inputs import SINK, _play_and_listen, _virtual_audio_missing
+
+    from app.audio import MicrophoneSource
+
+    reason = _virtual_audio_missing()
+    if reason:
+        pytest.skip(reason)
+    cache, pieces = music
+    p = pieces["drums"]
+    x, sr = _read(cache / p.wav)
+    song = tmp_path / "drums8.wav"
+    sf.write(song, x[:int(8.2 * sr)], int(sr))  # 16 beats at 120 bpm
+    truth = np.asarray(p.beats_s)
+    truth = truth[truth < 8.0]
+    saved = {k: os.environ.get(k) for k in ("PULSE_SINK", "PULSE_SOURCE")}
+    os.environ["PULSE_SINK"], os.environ["PULSE_SOURCE"] = SINK, f"{SINK}.monitor"
+    mic = MicrophoneSource(events="beats")
+    try:
+        t0 = time.perf_counter()
+        mic.start(t0)
+        assert mic.wait_ready(10.0), "the null sink's monitor never delivered settled stamps"
+        assert mic.latency_s < 0.1 and mic.detector.latency_s < 0.015
+        fs = FileSource(song, play=True)
+        heard, _ = _play_and_listen(mic, t0, lambda: fs.start(t0), 8.5)
+        # Underflows and input overflows on a loaded machine shift times by a few ms at most,
+        # within the 70 ms of the score; lost captured samples (the clock re-anchored) do not.
+        status, start, lost = fs.audio_status, fs.play_start_s, mic.clock.reanchors
+        fs.stop()
+    finally:
+        mic.stop()
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    if lost or start is None or not status.startswith("playing"):
+        pytest.skip(f"the machine is too loaded for a clean audio loopback ({status}, {lost} re-anchors)")
+    # The causal tracker locks within a few beats: score it after the 6th.
+    f = beat_f(truth + start, heard, after=start + truth[5])
+    assert f >= 0.8, (f, heard - start)
