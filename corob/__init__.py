@@ -5,7 +5,8 @@ Its modules, one concept each, in layers; a module imports only from its own lay
 layers listed before it (``tests/test_structure.py`` checks it):
 
 1. foundations: ``units`` (time bases, angle units), ``errors`` (user errors against bugs),
-   ``checks`` (the valid range of every user-given value);
+   ``checks`` (the valid range of every user-given value), ``seeds`` (the seeds of an
+   evaluation's runs);
 2. the model: ``genome``, ``neuron``, ``filter``, ``cpg``, ``stimulus``, ``reference`` (a plain
    NumPy port of the authors' step, for the exactness tests);
 3. the paper's data: ``paperdata`` (the files shipped in ``corob/data/paper``);
@@ -24,6 +25,6 @@ The model and every choice corob makes are described in ``docs/model.md`` (shipp
 
 __version__ = "0.1.0"
 
-__all__ = ["units", "errors", "checks", "genome", "neuron", "cpg", "filter", "stimulus", "reference", "analysis",
+__all__ = ["units", "errors", "checks", "seeds", "genome", "neuron", "cpg", "filter", "stimulus", "reference", "analysis",
            "disembodied", "body", "robot", "evaluate", "video", "paperdata", "paperstats", "evolve", "presets", "cli",
            "__version__"]

@@ -15,6 +15,7 @@ import numpy as np
 from corob import analysis, checks, units
 from corob.cpg import BURN_IN_STEPS, initial_cpg_state, pack_cpg, run_batch
 from corob.genome import CPGGenome
+from corob.seeds import run_seeds
 
 #: Bytes of recorded trace per batch of networks in :func:`cpg_properties` (the batch shrinks for long runs).
 _TRACE_BYTES = 256 * 2**20
@@ -143,11 +144,11 @@ def filter_scores(cpg_genome, filters, *, t0_s: float, ratios, seeds, jitter: fl
 
     # Stimulated runs: network b = i * nr + k.
     b_seeds = [(s, k) for s in seeds for k in range(nr)]
-    u = np.stack([initial_cpg_state(s + 3 * k)[0] for s, k in b_seeds])
-    fu = np.stack([initial_filter_state(s + 3 * k + 1)[0] for s, k in b_seeds])
+    u = np.stack([initial_cpg_state(run_seeds(s, k).cpg)[0] for s, k in b_seeds])
+    fu = np.stack([initial_filter_state(run_seeds(s, k).filter)[0] for s, k in b_seeds])
     nb = nf * nr
     periods = [stimulus_period_steps(r, t0_s) for r in ratios]
-    stim = np.stack([impulse_train(periods[k], n_steps, skip_every=skip_every, jitter=jitter, seed=s + 3 * k + 2)
+    stim = np.stack([impulse_train(periods[k], n_steps, skip_every=skip_every, jitter=jitter, seed=run_seeds(s, k).jitter)
                      for s, k in b_seeds]).T.copy()
     st = Stepper(np.repeat(cp1[:, None], nb, 1), u.reshape(nb, 12).T, np.zeros((12, nb)),
                  np.repeat(fpk, nr, 0).T, fu.T, np.zeros((6, nb)), np.zeros(nb))

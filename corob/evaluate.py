@@ -24,6 +24,7 @@ from corob.errors import UserError
 from corob.body import Body
 from corob.cpg import CPG
 from corob.robot import RAMP_FRAMES, Robot
+from corob.seeds import run_seeds
 from corob.stimulus import impulse_train, stimulus_period_steps
 
 __all__ = [
@@ -432,15 +433,16 @@ def stimulated_run(genome, filter, body: Body, period_steps: int, ratio: float, 
     """One stimulated run of the filter evaluation (docs/model.md §5): ``(FilterRun, Rollout, impulse train)``.
 
     A ``frames``-decision run at I_DC 0.5, theta_C 0, impulses every ``period_steps`` CPG steps
-    with every ``skip_every``-th skipped; the CPG seeded with ``seed``, the filter with seed + 1,
-    the jitter with seed + 2.  ``adaptive``: the play mode's adaptive time scale
+    with every ``skip_every``-th skipped; ``seed`` is the run's, its CPG, filter and jitter seeded by
+    :func:`corob.seeds.run_seeds`.  ``adaptive``: the play mode's adaptive time scale
     (:class:`corob.adaptive.AdaptiveTimeScale`) or None.  :func:`evaluate_filter` and the tempo
     map (:mod:`corob.tempo`) both score runs here, so the same seeds give the same numbers.
     """
     sched = constant_schedule(0.5, 0.0, frames)
+    s = run_seeds(seed)
     train = impulse_train(period_steps, frames * units.STEPS_PER_DECISION, skip_every=skip_every, jitter=jitter,
-                          seed=seed + 2)
-    r = rollout(genome, body, sched, seed=seed, filter=filter, stimulus=train, filter_seed=seed + 1,
+                          seed=s.jitter)
+    r = rollout(genome, body, sched, seed=s.cpg, filter=filter, stimulus=train, filter_seed=s.filter,
                 adaptive=adaptive)
     if r.unstable is not None:
         return FilterRun(ratio, period_steps, 0.0, 0.0, 0.0, r.unstable), r, train
@@ -477,7 +479,7 @@ def evaluate_filter(genome, filter, body="normal", *, t0_s: float, ratios=FILTER
     for ratio in ratios:
         p = stimulus_period_steps(ratio, t0_s)
         for _ in range(repeats):
-            runs.append(stimulated_run(genome, filter, b, p, ratio, t0_s, s0, seed=seed + 3 * i, jitter=jitter,
+            runs.append(stimulated_run(genome, filter, b, p, ratio, t0_s, s0, seed=run_seeds(seed, i).cpg, jitter=jitter,
                                        frames=frames, skip_every=skip_every, adaptive=adaptive)[0])
             i += 1
     med = lambda attr, k: float(np.median([getattr(x, attr) for x in runs[k * repeats:(k + 1) * repeats]]))  # noqa: E731

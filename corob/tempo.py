@@ -32,6 +32,7 @@ import numpy as np
 
 from corob import analysis, units
 from corob.analysis import MIN_SWING_RATIO
+from corob.seeds import run_seeds
 
 __all__ = ["Tempo", "TempoPoint", "TempoMap", "ratio_tempos", "bpm_tempos", "parse_ratio_range",
            "parse_bpm_range", "GaitLock", "gait_lock", "tempo_map", "preset_tempo_map", "plot_tempo_map", "MIN_Q",
@@ -285,7 +286,7 @@ def tempo_map(cpg, filter, body="normal", *, tempos=None, t0_s: float | None = N
         ratio = tp.period_s / t0
         runs = []
         for i in range(repeats):
-            fr, r, train = stimulated_run(cpg, filter, b, tp.period_steps, ratio, t0, s0, seed=seed + 3 * i,
+            fr, r, train = stimulated_run(cpg, filter, b, tp.period_steps, ratio, t0, s0, seed=run_seeds(seed, i).cpg,
                                           frames=frames, adaptive=adaptive)
             sw = analysis.swing_ratio(fr.swing, free)
             ok = fr.unstable is None and analysis.is_upright(fr.height) and sw >= MIN_SWING_RATIO and fr.q >= MIN_Q

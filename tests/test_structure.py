@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: corob's layers, lowest first (the list in corob/__init__.py's docstring): a module may import
 #: only from its own layer and those before it.
 LAYERS = [
-    ("foundations", {"units", "errors", "checks"}),
+    ("foundations", {"units", "errors", "checks", "seeds"}),
     ("model", {"genome", "neuron", "filter", "cpg", "stimulus", "reference"}),
     ("paper data", {"paperdata"}),
     ("measures", {"analysis", "disembodied"}),

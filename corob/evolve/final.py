@@ -25,6 +25,7 @@ from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H, is_upright
 from corob.evolve import parallel
 from corob.evolve.engine import write_json_atomic, load_run, measured_free_swing
 from corob.evolve.select import select_fm, unique_genomes
+from corob.seeds import run_seeds
 
 __all__ = ["finalize", "screen_filters", "screen_tempo", "tempo_rank", "FINAL", "PICKS", "FILTER_RULE", "TEMPO_RULE"]
 
@@ -117,7 +118,8 @@ def screen_filters(cfg, genomes, *, seed: int = 111, repeats: int = 3) -> list[f
 
     per_seed = []
     for j in range(repeats):
-        s = seed + 3 * len(FILTER_RATIOS_FINAL) * j  # seed + 3k (+1, +2) per ratio k: no overlap between repeats
+        # Repeat j starts where repeat j - 1's runs (one per ratio) end: no seed is used twice.
+        s = run_seeds(seed, len(FILTER_RATIOS_FINAL) * j).cpg
         sc = filter_scores(cfg.cpg, genomes, t0_s=cfg.t0_s, ratios=FILTER_RATIOS_FINAL, seeds=[s] * len(genomes))
         per_seed.append([x.objectives(cfg.free_swing) for x in sc])
     med = np.median(np.asarray(per_seed, dtype=float), axis=0)  # (filters, ratios)
