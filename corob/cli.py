@@ -297,6 +297,7 @@ def _cmd_render(args) -> int:
         stim[:on0] = 0.0
         stim[on1:] = 0.0
     path, r = record_video(cpg, body, sched, out, seed=args.seed, filter=filt, stimulus=stim, fps=args.fps,
+                           adaptive=getattr(args, "play_adaptive", None),
                            width=args.width, height=args.height)
     print(f"wrote {path} ({r.frames * units.DECISION_S:.1f} s simulated{', unstable: ' + r.unstable if r.unstable else ''})")
     return 0

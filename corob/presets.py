@@ -140,9 +140,17 @@ def search_path() -> list[Path]:
 
 
 def _files() -> dict[str, Path]:
+    """Preset files by name: ``NAME.json`` in a search-path folder or one folder below (``paper/``,
+    ``corob/``); never deeper, so ``COROB_PRESETS=/`` or a home folder is not a crawl of the disk."""
     out: dict[str, Path] = {}
     for d in search_path():
-        for p in sorted(d.rglob("*.json")):
+        try:
+            found = sorted(d.glob("*.json")) + sorted(d.glob("*/*.json"))
+        except OSError as e:
+            warnings.warn(f"cannot read the presets folder {d} ({e.strerror or e}); skipping it", PresetWarning,
+                          stacklevel=2)
+            continue
+        for p in found:
             out.setdefault(p.stem, p)
     return out
 

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from scipy.signal import lfilter
 
-from corob import units
+from corob import checks, units
 from corob.errors import UserError
 from corob.genome import IMPULSE_HEIGHT
 
@@ -28,8 +28,10 @@ def _check_int(name, value, minimum):
 
 def stimulus_period_steps(ratio: float, t0_s: float) -> int:
     """The delivered period in whole CPG steps for a stimulus at ``ratio`` x the natural period ``t0_s``."""
-    if not (math.isfinite(t0_s) and math.isfinite(ratio) and t0_s > 0 and ratio > 0):
-        raise UserError(f"ratio and t0_s must be positive finite numbers, got ratio={ratio!r}, t0_s={t0_s!r}")
+    positive = checks.Number(0.0, lo_open=True)
+    ratio, t0_s = positive.check(ratio, "ratio"), positive.check(t0_s, "t0_s")
+    if not math.isfinite(ratio * t0_s):
+        raise UserError(f"ratio x t0_s must be a finite period in s, got ratio={ratio!r}, t0_s={t0_s!r}")
     return units.period_steps(ratio * t0_s)
 
 

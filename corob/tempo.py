@@ -247,6 +247,23 @@ class TempoMap:
     def mean_q(self) -> float:
         return float(np.mean([p.q for p in self.points])) if self.points else 0.0
 
+    @classmethod
+    def from_record(cls, preset) -> "TempoMap":
+        """The map a preset recorded (:func:`coverage_record`), without re-running it (runs' lock times are not kept)."""
+        rec = preset.tempo
+        if not rec:
+            raise ValueError(f"preset {preset.name} has no recorded tempo map (corob presets --record-tempo {preset.name})")
+        pts = []
+        for t in rec["tempos"]:
+            n, m = (int(x) for x in t["nm"].split(":")) if t["nm"] != "-" else (0, 0)
+            pts.append(TempoPoint(range=t["range"], value=t["value"], period_s=units.steps_to_s(t["period_steps"]),
+                                  ratio=units.steps_to_s(t["period_steps"]) / preset.t0_s, locked=t["locked"], n=n,
+                                  m=m, q=t["Q"], swing_ratio=t["swing_ratio"], height=t["H"], t_out_s=0.0,
+                                  lock_beats=t["lock_beats"], q_runs=tuple(t["Q_runs"]),
+                                  height_runs=tuple(t.get("H_runs", ()))))
+        return cls(name=preset.name, body=preset.body, t0_s=preset.t0_s, free_swing=0.0, seed=rec["seed"],
+                   repeats=rec["repeats"], adaptive=rec["adaptive"], points=tuple(pts))
+
     def as_dict(self) -> dict:
         d = asdict(self)
         d["coverage"] = {r: self.coverage(r) for r in ("ratio", "bpm")}
@@ -371,6 +388,8 @@ def plot_tempo_map(maps, path, *, title: str | None = None):
             pts = tm.range_points(rng)
             x = np.array([p.value for p in pts])
             lab = "filter alone" if tm.adaptive is None else "adaptive time scale"
+            if len({m.name for m in maps}) > 1:
+                lab = f"{tm.name} ({lab})"
             cov = tm.coverage(rng)
             mlb = tm.median_lock_beats(rng)
             top.plot(x, [p.q for p in pts], "-", color="0.75", lw=1, zorder=1)

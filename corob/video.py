@@ -106,8 +106,10 @@ def _write(frames, out: Path, fps: float, shown: Path) -> None:
 
 
 def record_video(genome, body: Body, schedule: Schedule, out, *, seed: int = 111, filter=None, stimulus=None,
-                 fps: int = 20, width: int = 640, height: int = 480, filter_seed=None):
+                 fps: int = 20, width: int = 640, height: int = 480, filter_seed=None, adaptive=None):
     """Run a rollout, render it from the tracking camera at ``fps``, write ``out``; returns (path, rollout).
+
+    ``adaptive``: a preset's adaptive time scale (:mod:`corob.adaptive`), as it is played.
 
     Video frames go to the encoder as they are rendered (memory does not grow with the duration);
     a PNG strip keeps only its 8 evenly spaced frames.  The file is written under a temporary
@@ -142,11 +144,11 @@ def record_video(genome, body: Body, schedule: Schedule, out, *, seed: int = 111
                 count[0] += 1
 
             r = rollout(genome, body, schedule, seed=seed, filter=filter, stimulus=stimulus,
-                        filter_seed=filter_seed, observer=observe, observe_every=per_frame)
+                        filter_seed=filter_seed, observer=observe, observe_every=per_frame, adaptive=adaptive)
             _write(kept, tmp, fps, out)
         else:
             r = _record_streaming(genome, body, schedule, tmp, out, render, fps, per_frame, seed=seed,
-                                  filter=filter, stimulus=stimulus, filter_seed=filter_seed)
+                                  filter=filter, stimulus=stimulus, filter_seed=filter_seed, adaptive=adaptive)
         os.replace(tmp, out)
     finally:
         renderer.close()
