@@ -22,9 +22,9 @@ import os
 from corob.errors import UserError
 
 __all__ = ["Number", "Integer", "available_cores", "nonempty_name", "workers_arg", "window_arg",
-           "check_workers", "check_workers", "I_DC", "THETA_C", "RENDER_S", "RENDER_S", "THETA_C_AMPLITUDE", "RATIO", "T0_S", "JITTER", "DURATION_S", "TIME_S", "SEED",
-           "REPEATS", "CPG_STEPS", "BURN_IN", "MAX_LAG", "FPS", "PIXELS", "SKIP_EVERY", "POP", "GENERATIONS",
-           "PARTITIONS", "PROBABILITY", "COUNT", "MAX_CPG_STEPS"]
+           "check_workers", "I_DC", "THETA_C", "RENDER_S", "THETA_C_AMPLITUDE", "RATIO", "T0_S", "JITTER",
+           "DURATION_S", "TIME_S", "SEED", "REPEATS", "CPG_STEPS", "BURN_IN", "MAX_LAG", "FPS", "PIXELS",
+           "SKIP_EVERY", "POP", "GENERATIONS", "PARTITIONS", "PROBABILITY", "COUNT", "MAX_CPG_STEPS"]
 
 
 def _fmt(v) -> str:
