@@ -20,7 +20,7 @@ What follows the reference (docs/model.md sections 5, 6) and where corob departs
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from scipy import fft as sp_fft
@@ -64,6 +64,7 @@ __all__ = [
     "limb_locking",
     "stimulated_run_scores",
     "UPRIGHT_H",
+    "FilterResult",
     "is_upright",
     "MIN_SWING_RATIO",
 ]
@@ -640,6 +641,39 @@ def gait_kept(swing, free_swing) -> float:
     free gait to keep.
     """
     return min(1.0, max(0.0, swing_ratio(swing, free_swing)))
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    """A filter's scores per stimulus ratio (docs/model.md §5): the medians of H, T_out (s), Q and the leg swing.
+
+    The embodied evaluation (:func:`corob.evaluate.evaluate_filter`) fills it from runs on a body, with
+    ``runs`` its :class:`~corob.evaluate.FilterRun` records; the disembodied surrogate
+    (:func:`corob.disembodied.filter_scores`) from the CPG alone, with H = 1 (no body) and no runs.
+    """
+
+    ratios: tuple
+    t0_s: float
+    sigma0: float
+    height: tuple
+    t_out_s: tuple
+    q: tuple
+    runs: tuple = field(default=(), repr=False)
+    swing: tuple = ()  #: per ratio, the median leg swing under the stimulus (:func:`leg_swing`)
+
+    @property
+    def hq(self) -> tuple:
+        """H_k * Q_k per ratio (the paper's objectives, from the medians)."""
+        return tuple(h * q for h, q in zip(self.height, self.q))
+
+    def objectives(self, free_swing: float | None = None) -> tuple:
+        """The filter evolution's objectives: H_k Q_k, times the gait kept if ``free_swing`` is given."""
+        return filter_objectives(self.height, self.q, self.swing, free_swing)
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["hq"] = list(self.hq)
+        return d
 
 
 def filter_objectives(height, q, swing, free_swing: float | None = None) -> tuple:

@@ -20,7 +20,7 @@ from corob.seeds import run_seeds
 #: Bytes of recorded trace per batch of networks in :func:`cpg_properties` (the batch shrinks for long runs).
 _TRACE_BYTES = 256 * 2**20
 
-__all__ = ["CPGProperties", "cpg_properties", "free_swing", "FilterScore", "filter_scores"]
+__all__ = ["CPGProperties", "cpg_properties", "free_swing", "filter_scores"]
 
 
 
@@ -88,26 +88,8 @@ def free_swing(genome, *, i_dc: float = 0.5, seed: int = 111, steps: int = 400 *
     return analysis.leg_swing(u)
 
 
-@dataclass(frozen=True)
-class FilterScore:
-    """Disembodied filter scores per ratio: T_out (s), Q and the leg swing; H is taken as 1 (no body)."""
-
-    t_out_s: tuple
-    q: tuple
-    sigma0: float
-    swing: tuple = ()
-
-    @property
-    def hq(self) -> tuple:
-        return self.q
-
-    def objectives(self, free_swing: float | None = None) -> tuple:
-        """As :meth:`corob.evaluate.FilterResult.objectives`, with H = 1."""
-        return analysis.filter_objectives([1.0] * len(self.q), self.q, self.swing, free_swing)
-
-
 def filter_scores(cpg_genome, filters, *, t0_s: float, ratios, seeds, jitter: float = 0.0, frames: int = 400,
-                  skip_every: int = 4, i_dc: float = 0.5) -> list[FilterScore]:
+                  skip_every: int = 4, i_dc: float = 0.5) -> list[analysis.FilterResult]:
     """The filter evaluation of docs/model.md §5 on the disembodied CPG, a whole population in one batch.
 
     The surrogate of the evolution engine: the paper's data show the embodied period is almost
@@ -160,5 +142,7 @@ def filter_scores(cpg_genome, filters, *, t0_s: float, ratios, seeds, jitter: fl
     for i in range(nf):
         t_out, q, swing = zip(*(analysis.stimulated_run_scores(traces[i * nr + k], periods[k], ratio, t0_s, sig0[i])
                                 for k, ratio in enumerate(ratios)))
-        out.append(FilterScore(tuple(t_out), tuple(q), float(sig0[i]), tuple(swing)))
+        # H = 1: the surrogate has no body to fall over.
+        out.append(analysis.FilterResult(tuple(ratios), t0_s, float(sig0[i]), (1.0,) * len(ratios), tuple(t_out),
+                                         tuple(q), swing=tuple(swing)))
     return out

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from corob import analysis, checks, units
-from corob.analysis import UPRIGHT_H, filter_objectives
+from corob.analysis import UPRIGHT_H, FilterResult
 from corob.errors import UserError
 from corob.body import Body
 from corob.cpg import CPG
@@ -398,34 +398,6 @@ class FilterRun:
     q: float
     unstable: str | None = None
     swing: float = 0.0
-
-
-@dataclass(frozen=True)
-class FilterResult:
-    """Per-ratio medians of H, T_out and Q over the repeats, sigma_0, and every run."""
-
-    ratios: tuple
-    t0_s: float
-    sigma0: float
-    height: tuple
-    t_out_s: tuple
-    q: tuple
-    runs: tuple = field(repr=False)
-    swing: tuple = ()  #: per ratio, the median leg swing under the stimulus (:func:`analysis.leg_swing`)
-
-    @property
-    def hq(self) -> tuple:
-        """H_k * Q_k per ratio (the paper's objectives, from the medians)."""
-        return tuple(h * q for h, q in zip(self.height, self.q))
-
-    def objectives(self, free_swing: float | None = None) -> tuple:
-        """The filter evolution's objectives: H_k Q_k, times the gait kept if ``free_swing`` is given."""
-        return filter_objectives(self.height, self.q, self.swing, free_swing)
-
-    def as_dict(self) -> dict:
-        d = asdict(self)
-        d["hq"] = list(self.hq)
-        return d
 
 
 def stimulated_run(genome, filter, body: Body, period_steps: int, ratio: float, t0_s: float, sigma0: float, *,
