@@ -32,7 +32,8 @@ from corob.errors import UserError
 from app.onsets import EVENT_CHOICES, INPUT_CHOICES, OnsetDetector
 
 __all__ = ["AudioError", "AudioUnavailable", "AudioInputError", "AudioFileError", "list_devices",
-           "MicrophoneSource", "FileSource", "SampleClock", "OutputClock", "open_output", "clock_offset"]
+           "MicrophoneSource", "FileSource", "SampleClock", "OutputClock", "open_output", "start_output",
+           "StartedOutput", "clock_offset"]
 
 PORTAUDIO_MISSING = "sounddevice needs the PortAudio library (apt install libportaudio2)"
 FILE_FORMATS = "WAV, FLAC, OGG (and the other formats libsndfile reads: AIFF, MP3, ...)"
@@ -126,6 +127,31 @@ def open_output(make_callback, *, device=None, sample_rate=None, channels: int =
     except Exception as e:  # PortAudioError, ValueError (no such device): all mean "no sound"
         raise AudioUnavailable(f"cannot open audio output ({e})") from None
     return stream, sr, info["name"]
+
+
+class StartedOutput(collections.namedtuple("StartedOutput", "stream clock sample_rate name status")):
+    """What :func:`start_output` got: a started stream and its :class:`OutputClock`, or None and None
+    with ``status`` saying why the output is silent (``"silent: ..."``)."""
+
+
+def start_output(make_callback, t0: float, *, device=None, blocksize: int = 512) -> StartedOutput:
+    """Open and start an output stream, falling back to silence: the one place the app's sound outputs
+    (the metronome's clicks, the session's footsteps) decide that there is no sound and say why.
+
+    ``make_callback`` and ``device`` as for :func:`open_output`; ``t0`` the session's
+    ``perf_counter`` origin for the :class:`OutputClock`.  Never raises for a missing or refusing device.
+    """
+    try:
+        stream, sr, name = open_output(make_callback, device=device, blocksize=blocksize)
+    except AudioUnavailable as e:
+        return StartedOutput(None, None, 0.0, "", f"silent: {e}")
+    try:
+        clock = OutputClock(stream, sr, blocksize, t0)
+        stream.start()
+    except Exception as e:  # PortAudioError on start: no sound, but the session runs on
+        close_stream(stream)
+        return StartedOutput(None, None, float(sr), name, f"silent: cannot start audio output ({e})")
+    return StartedOutput(stream, clock, float(sr), name, "playing")
 
 
 def close_stream(stream) -> None:

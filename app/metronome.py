@@ -349,22 +349,14 @@ class Metronome:
         close_stream(stream)
 
     def _open_output(self) -> bool:
-        from app.audio import AudioUnavailable, OutputClock, close_stream, open_output
+        from app.audio import start_output
 
-        try:
-            stream, sr, name = open_output(self._callback_factory, device=self.device, blocksize=self.OUTPUT_BLOCK)
-        except AudioUnavailable as e:
-            self.audio_status = f"silent: {e}"
+        out = start_output(self._callback_factory, self._t0, device=self.device, blocksize=self.OUTPUT_BLOCK)
+        self._stream, self._clock = out.stream, out.clock
+        if out.stream is None:  # silent, but the beats still come, by the clock
+            self.audio_status = out.status
             return False
-        try:
-            self._clock = OutputClock(stream, sr, self.OUTPUT_BLOCK, self._t0)
-            stream.start()
-        except Exception as e:  # PortAudioError on start: no sound, but the beats still come
-            close_stream(stream)
-            self.audio_status = f"silent: cannot start audio output ({e})"
-            return False
-        self._stream = stream
-        self.audio_status = f"clicking on {name} at {sr:g} Hz"
+        self.audio_status = f"clicking on {out.name} at {out.sample_rate:g} Hz"
         return True
 
     def _callback_factory(self, sample_rate: float):
