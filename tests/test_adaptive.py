@@ -109,3 +109,19 @@ def test_a_preset_records_its_play_mode_and_every_runner_applies_it(tmp_path, mo
     (tmp_path / "ADAPTIVE-2.json").write_text(json.dumps(bad))
     with pytest.raises(ValueError, match="adaptive gain must be in"):
         presets.load("ADAPTIVE-2").adaptive
+
+
+def test_evaluate_preset_runs_the_robot_as_the_preset_plays_it(tmp_path, default):
+    import subprocess
+    import sys
+
+    doc = default.to_json()
+    doc.update(name="ADAPTIVE-3", play={"adaptive": AdaptiveTimeScale(base_period_s=default.t0_s).to_json()})
+    (tmp_path / "ADAPTIVE-3.json").write_text(json.dumps(doc))
+    q = {}
+    for name in ("ADAPTIVE-3", default.name):
+        out = subprocess.run([sys.executable, "-m", "app.cli", "evaluate", "--preset", name, "--ratios", "0.857",
+                              "--repeats", "1", "--json"], capture_output=True, text=True, check=True,
+                             env={**__import__("os").environ, "COROB_PRESETS": str(tmp_path)})
+        q[name] = json.loads(out.stdout)["filter"]["Q"][0]
+    assert q["ADAPTIVE-3"] >= 0.9 > 0.5 > q[default.name]
