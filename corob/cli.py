@@ -404,6 +404,8 @@ def _report_default(folder) -> int:
 
 
 def _cmd_presets(args) -> int:
+    import numpy as np
+
     from corob import presets
 
     checks.check_workers(args.workers, args.oversubscribe)
@@ -460,8 +462,8 @@ def _cmd_presets(args) -> int:
         t0 = f"{p.t0_s:6.3f}" if p.t0_s else "     -"
         tm = p.tempo or {}
         cov = tm.get("coverage") or {}
-        lb = [x for x in (tm.get("median_lock_beats") or {}).values() if x is not None]
-        cv = (f"{cov['ratio']:5.0%} {cov['bpm']:5.0%} " + (f"{sorted(lb)[len(lb) // 2]:5.1f}" if lb else "    -")
+        lb = [t["lock_beats"] for t in tm.get("tempos", ()) if t["locked"] and t["lock_beats"] is not None]
+        cv = (f"{cov['ratio']:5.0%} {cov['bpm']:5.0%} " + (f"{float(np.median(lb)):5.1f}" if lb else "    -")
               if cov else "    -     -     -")
         how = ("yes" if p.filter else "none") + (", adaptive" if p.adaptive is not None else "")
         print(f"{'*' if p.name == default else ' '} {p.name:{w}} {p.body:6} {t0} {p.gait or '-':6} {f} {mq} {mh} {sw} "
