@@ -69,7 +69,7 @@ def main(argv=None) -> int:
     for name in names:
         p = presets.load(name)
         for label, mode in modes:
-            ad = (p.adaptive or AdaptiveTimeScale()) if mode == "on" else mode
+            ad = (p.adaptive or AdaptiveTimeScale(base_period_s=p.t0_s)) if mode == "on" else mode
             t = time.perf_counter()
             tempos = random_tempos(p.t0_s, args.random, args.draw_seed) if args.random else None
             tm = tempo.preset_tempo_map(p, tempos=tempos, repeats=args.repeats, adaptive=ad)

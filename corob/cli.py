@@ -236,7 +236,8 @@ def _cmd_tempo_map(args) -> int:
         blo, bhi, bstep = tempo.parse_bpm_range(args.bpm)
     except ValueError as e:
         raise UsageError(str(e)) from None
-    mode = {"preset": "preset", "off": None, "on": p.adaptive or AdaptiveTimeScale()}[args.adaptive]
+    mode = {"preset": "preset", "off": None,
+            "on": p.adaptive or AdaptiveTimeScale(base_period_s=p.t0_s)}[args.adaptive]
     tempos = tempo.ratio_tempos(p.t0_s, lo, hi, n) + tempo.bpm_tempos(blo, bhi, bstep)
     tm = tempo.preset_tempo_map(p, tempos=tempos, seed=args.seed, repeats=args.repeats, adaptive=mode)
     if args.plot:
