@@ -8,7 +8,8 @@ the robot to step with its beat.  Two trackers, one per situation:
   the method of librosa's ``beat_track``, written here in NumPy so the app needs no librosa:
 
       E_k  = sum over bins of max(0, log(1 + g|X_k|) - log(1 + g|X_{k-1}|)), high-passed, unit sd
-      P    = argmax over lags of autocorr(E) x a log-normal tempo prior (centre 120 bpm, 1 octave)
+      P    = argmax over lags of (0.3 autocorr(E) + 0.7 autocorr(onset train)) x a log-normal
+             tempo prior (centre 120 bpm, 1 octave; see :func:`_tempo_lag` for the mix)
       C_k  = E_k + max over j in [k - 2P, k - P/2] of (C_j - tightness (log((k - j) / P))^2)
 
   and the beats are the back-trace of the best C near the end.  One global tempo: a piece
@@ -17,8 +18,8 @@ the robot to step with its beat.  Two trackers, one per situation:
 * :class:`LiveBeatTracker` (microphone): aubio's causal ``tempo`` (P. Brossier, "Automatic
   annotation of musical audio for interactive applications", 2006; via the ``aubio-ledfx``
   wheels), fed block by block.  It predicts each beat from the past only; a beat is declared
-  at most one hop after its time (:attr:`LiveBeatTracker.latency_s`), and it needs a few beats
-  to lock.
+  at most one hop (5.8 ms) after its time (:attr:`LiveBeatTracker.latency_s`), and it needs a
+  few beats to lock.
 """
 
 from __future__ import annotations
@@ -72,17 +73,28 @@ def beat_envelope(signal, sample_rate: float) -> tuple[np.ndarray, float]:
     return (flux / sd if sd > 0 else flux), hop / sr
 
 
-def _tempo_lag(env: np.ndarray, hop_s: float, centre_bpm: float = 120.0, octave_sd: float = 1.0) -> tuple:
-    """(the beat period in hops, the pulse clarity): the autocorrelation peak under a log-normal
-    prior on the tempo (as librosa's), and the autocorrelation there over its value at lag 0."""
-    lo = int(math.floor(60.0 / TEMPO_RANGE_BPM[1] / hop_s))
-    hi = int(math.ceil(60.0 / TEMPO_RANGE_BPM[0] / hop_s))
-    hi = min(hi, env.size - 1)
-    if hi <= lo + 2:
-        return 0.0, 0.0
-    e = env - env.mean()
+def _norm_autocorr(x: np.ndarray, n_lags: int) -> np.ndarray:
+    e = x - x.mean()
     f = np.fft.rfft(e, 2 * e.size)
-    ac = np.fft.irfft(f * np.conj(f))[:hi + 2]
+    ac = np.fft.irfft(f * np.conj(f))[:n_lags]
+    return ac / ac[0] if ac[0] > 0 else ac
+
+
+def _tempo_lag(env: np.ndarray, train: np.ndarray, hop_s: float, *, centre_bpm: float = 120.0,
+               octave_sd: float = 1.0, env_weight: float = 0.3) -> float:
+    """The beat period in hops: the peak of the autocorrelations of the onset strength ``env``
+    and of the onset train ``train`` (every detected onset weighs 1), mixed ``env_weight`` :
+    1 - ``env_weight``, under a log-normal prior on the tempo (as librosa's).
+
+    The strength alone halves the tempo of kits whose kick and snare differ much in level
+    (its autocorrelation peaks at the kick-snare cycle); the train alone doubles slow songs
+    with eighth notes; measured on benchmarks/musicset.py, the 0.3 : 0.7 mix finds the
+    tempo of every drum and pop file from 80 bpm up and doubles 60-70 bpm pop."""
+    lo = int(math.floor(60.0 / TEMPO_RANGE_BPM[1] / hop_s))
+    hi = min(int(math.ceil(60.0 / TEMPO_RANGE_BPM[0] / hop_s)), env.size - 1)
+    if hi <= lo + 2:
+        return 0.0
+    ac = env_weight * _norm_autocorr(env, hi + 2) + (1.0 - env_weight) * _norm_autocorr(train, hi + 2)
     lags = np.arange(lo, hi + 1)
     bpm = 60.0 / (lags * hop_s)
     score = ac[lo:hi + 1] * np.exp(-0.5 * (np.log2(bpm / centre_bpm) / octave_sd) ** 2)
@@ -93,7 +105,7 @@ def _tempo_lag(env: np.ndarray, hop_s: float, centre_bpm: float = 120.0, octave_
         d = a - 2 * b + c
         if d < 0:
             lag += 0.5 * (a - c) / d
-    return lag, float(ac[lags[k]] / ac[0]) if ac[0] > 0 else 0.0
+    return lag
 
 
 def track_beats(signal, sample_rate: float, *, tightness: float = 100.0, min_onsets: int = 4) -> np.ndarray:
@@ -107,7 +119,12 @@ def track_beats(signal, sample_rate: float, *, tightness: float = 100.0, min_ons
     if onsets.size < min_onsets:
         return np.zeros(0)
     env, hop_s = beat_envelope(signal, sample_rate)
-    period, _ = _tempo_lag(env, hop_s)
+    # The onsets as a train on the envelope's hops (an onset at t peaks in frame t / hop + 1, see
+    # below), a little smoothed: only its periodicity is used.
+    train = np.zeros(env.size)
+    train[np.clip(np.round(onsets / hop_s).astype(int) + 1, 0, env.size - 1)] = 1.0
+    train = np.convolve(train, [0.25, 0.5, 1.0, 0.5, 0.25], mode="same")
+    period = _tempo_lag(env, train, hop_s)
     if period <= 0:
         return np.zeros(0)
     n = env.size
@@ -147,9 +164,15 @@ class LiveBeatTracker:
     predicting beats through steady noise; a beat is passed on only within ``gate_s`` of an
     onset (:class:`app.onsets.OnsetDetector` runs beside it), so silence, noise and held
     tones give none.
+
+    The onset function and sizes (HFC, 1024/256 samples at 44.1 kHz) are the measured choice:
+    aubio's default (specflux, 1024/512) fell to beat F 0.76-0.82 after 8 beats on two of the
+    Hydrogen kits of benchmarks/musicset.py, HFC keeps >= 0.94 on all but the clipped groove.
     """
 
-    def __init__(self, sample_rate: float, *, buf_s: float = 1024 / 44100, hop_s: float = HOP_S,
+    METHOD = "hfc"
+
+    def __init__(self, sample_rate: float, *, buf_s: float = 1024 / 44100, hop_s: float = 256 / 44100,
                  gate_s: float = 2.0):
         try:
             import aubio
@@ -175,7 +198,7 @@ class LiveBeatTracker:
         return self.hop / self.sample_rate
 
     def reset(self) -> None:
-        self._tempo = self._aubio.tempo("default", self.buf, self.hop, int(round(self.sample_rate)))
+        self._tempo = self._aubio.tempo(self.METHOD, self.buf, self.hop, int(round(self.sample_rate)))
         self._pending = np.zeros(0, dtype=np.float32)
         self._onsets.reset()
         self._last_onset = -math.inf

@@ -220,12 +220,11 @@ def _sample(path):
     return x, attack
 
 
-def _hydrogen(path_wav, bpm=110.0, bars=6):
-    """A rock pattern from the Colombo acoustic kit's samples: kick, snare, closed hats."""
-    kit = DRUMKITS / "ColomboAcousticDrumkit"
-    kick = _sample(kit / "bassdrum-4mics-br-stereo-normal3.flac")
-    snare = _sample(kit / "snare-opaque-normal-mic-normal_shot2.flac")
-    hat = _sample(kit / "hihat-closed-1.flac")
+def _hydrogen(path_wav, bpm=110.0, bars=6, kit="ColomboAcousticDrumkit",
+              sounds=("bassdrum-4mics-br-stereo-normal3.flac", "snare-opaque-normal-mic-normal_shot2.flac",
+                      "hihat-closed-1.flac")):
+    """A rock pattern from a Hydrogen kit's samples (kick, snare, a hat or ride on eighths)."""
+    kick, snare, hat = (_sample(DRUMKITS / kit / f) for f in sounds)
     q = 60.0 / bpm
     lead = 0.3
     hits = []
@@ -234,17 +233,40 @@ def _hydrogen(path_wav, bpm=110.0, bars=6):
         for e in range(8):
             hits.append((o + e * q / 2, hat, 0.35))
         hits += [(o, kick, 1.0), (o + 2.5 * q, kick, 0.8), (o + q, snare, 0.9), (o + 3 * q, snare, 0.9)]
-    end = lead + 4 * bars * q + 1.0
-    x = np.zeros(int(end * SR))
+    return _assemble(path_wav, hits, lead + 4 * bars * q + 1.0), lead + np.arange(4 * bars) * q
+
+
+def _djembe(path_wav, bpm=100.0, bars=6):
+    """A djembe pattern (bass, tone, slap on a 16th grid) from Hydrogen's circAfrique kit."""
+    kit = DRUMKITS / "circAfrique v4"
+    bass, tone, slap = (_sample(kit / f"Djembe1 {n}.wav") for n in ("Bass", "Tone", "Slap"))
+    q = 60.0 / bpm
+    lead = 0.3
+    cell = [(0, bass, 1.0), (0.75, tone, 0.7), (1.0, tone, 0.7), (1.5, slap, 0.9), (2.0, bass, 1.0),
+            (2.5, tone, 0.7), (3.0, slap, 0.9), (3.5, slap, 0.8)]
+    hits = [(lead + (4 * b + t) * q, s, g) for b in range(bars) for t, s, g in cell]
+    return _assemble(path_wav, hits, lead + 4 * bars * q + 1.0), lead + np.arange(4 * bars) * q
+
+
+def _assemble(path_wav, hits, end_s):
+    """Mix (time, (sample, attack), gain) hits, each attack on its time; returns the true onsets."""
+    x = np.zeros(int(end_s * SR))
     for t, (s, attack), g in hits:
         i = int(round(t * SR)) - attack
         seg = s[:x.size - i]
         x[i:i + seg.size] += g * seg
     x *= 0.7 / np.abs(x).max()
     _save(path_wav, x)
-    onsets = _merge(np.asarray([h[0] for h in hits]), 0.010)
-    beats = lead + np.arange(4 * bars) * q
-    return onsets, beats
+    return _merge(np.asarray([h[0] for h in hits]), 0.010)
+
+
+#: Other Hydrogen kits, a check against tuning to one kit: (name, kit, kick, snare, hat or ride, bpm)
+KITS = [
+    ("h-millo", "Millo-Drums_v.1", "bd1.flac", "snare1.flac", "closehihat3.flac", 95.0),
+    ("h-varibreaks", "VariBreaks", "VP Kick 1.flac", "VP Snare 1.flac", "VP Hat 1 Cl.flac", 128.0),
+    ("h-blackpearl", "The Black Pearl 1.0", "PearlKick-Med.wav", "PearlSnare-Med.wav", "PaisteRide-Med.wav", 105.0),
+    ("h-electro", "HardElectro1", "PowR_BD_1.flac", "PowR_SN_1.flac", "PowR_HH_1.flac", 124.0),
+]
 
 
 POP_BPM = 100.0
@@ -313,6 +335,13 @@ def build(cache: Path) -> list[Piece]:
     on, beats = _hydrogen(cache / "hydrogen.wav")
     out.append(Piece("hydrogen", "Hydrogen acoustic kit samples, rock pattern, 110 bpm", True, True,
                      tuple(on), tuple(beats), "hydrogen.wav"))
+    for name, kit, kick, snare, hat, bpm in KITS:
+        on, beats = _hydrogen(cache / f"{name}.wav", bpm, kit=kit, sounds=(kick, snare, hat))
+        out.append(Piece(name, f"Hydrogen {kit}, rock pattern, {bpm:g} bpm", True, True, tuple(on), tuple(beats),
+                         f"{name}.wav"))
+    on, beats = _djembe(cache / "djembe.wav")
+    out.append(Piece("djembe", "Hydrogen circAfrique djembe (bass, tone, slap), 100 bpm", True, False,
+                     tuple(on), tuple(beats), "djembe.wav"))
     pop = next(p for p in out if p.name == "pop")
     _save(cache / "clipped.wav", np.clip(pop_x * 8.0, -1, 1))
     out.append(Piece("clipped", "the pop groove x 8, hard-clipped", True, True, pop.onsets_s, pop.beats_s,

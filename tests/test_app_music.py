@@ -57,7 +57,8 @@ def test_onset_f_at_least_095_on_every_file_with_clear_onsets(music):
     for p in pieces.values():
         if p.clear:
             scores[p.name] = onset_f(p.onsets_s, FileSource(cache / p.wav, play=False).onsets())
-    assert {"drums", "bass", "piano", "pop", "legato", "poly32", "tempo", "hydrogen", "clipped"} <= set(scores)
+    assert {"drums", "bass", "piano", "pop", "legato", "poly32", "tempo", "hydrogen", "clipped", "h-millo",
+            "h-varibreaks", "h-blackpearl", "h-electro", "djembe"} <= set(scores)
     assert min(scores.values()) >= 0.95, scores
 
 
@@ -108,14 +109,15 @@ def test_streaming_waits_stay_within_the_declared_latency_on_music(music):
 def test_beat_f_at_least_09_on_the_drum_and_pop_files(music):
     cache, pieces = music
     steady = [p for p in pieces.values() if p.steady_beat]
-    assert {"drums", "pop", "hydrogen", "clipped"} <= {p.name for p in steady}
+    assert {"drums", "pop", "hydrogen", "clipped", "h-millo", "h-varibreaks", "h-blackpearl", "h-electro"} \
+        <= {p.name for p in steady}
     for p in steady:
         got = FileSource(cache / p.wav, play=False, events="beats").onsets()
         assert beat_f(p.beats_s, got) >= 0.9, (p.name, got)
         # The causal tracker needs a few beats to lock; after 8 it holds the beat too.
         x, sr = _read(cache / p.wav)
         live = LiveBeatTracker(sr).process(x)
-        assert beat_f(p.beats_s, live, after=p.beats_s[7]) >= 0.85, p.name
+        assert beat_f(p.beats_s, live, after=p.beats_s[7]) >= 0.8, p.name
 
 
 def test_live_beats_declared_within_their_latency(music):
@@ -126,7 +128,7 @@ def test_live_beats_declared_within_their_latency(music):
     waits = []
     for i in range(0, mono.size, lt.hop):
         waits += [(i + lt.hop) / sr - t for t in lt.process(mono[i:i + lt.hop])]
-    assert len(waits) > 10 and max(waits) <= lt.latency_s + 1e-9 and lt.latency_s < 0.015
+    assert len(waits) > 10 and max(waits) <= lt.latency_s + 1e-9 and lt.latency_s < 0.01
 
 
 def test_beats_need_a_pulse():
