@@ -275,7 +275,7 @@ def _cmd_render(args) -> int:
 
     from corob.video import check_output
 
-    out = check_output(args.out)  # before anything is simulated
+    out = check_output(args.out, "--out")  # before anything is simulated
     if args.stim_off is not None and args.stim_off <= args.stim_on:
         raise UsageError(f"--stim-off must be after --stim-on ({args.stim_on:g} s), got {args.stim_off:g}")
     cpg, filt = _genomes(args)
@@ -483,7 +483,13 @@ class Parser(argparse.ArgumentParser):
     """
 
     def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(2, f"{self.prog}: error: {single_line(message)} (see {self.prog} --help)\n")
+
+
+def single_line(text) -> str:
+    """``text`` with line breaks and other control characters escaped: a message quoting a user's value
+    (a file name, a word) stays the one line it is meant to be."""
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in str(text))
 
 
 def _workers_args(p) -> None:
@@ -720,22 +726,31 @@ def dispatch(args, extra_errors=()) -> int:
         old = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     shown = warnings.showwarning
 
+    said = set()  # a skipped preset is found by every lookup: say it once
+
     def one_line(message, category, filename, lineno, file=None, line=None):
         from corob.presets import PresetWarning
 
         if issubclass(category, PresetWarning):
-            print(f"corob {args.command}: warning: {message}", file=sys.stderr)
+            if str(message) not in said:
+                said.add(str(message))
+                print(f"corob {args.command}: warning: {single_line(message)}", file=sys.stderr)
         else:
             shown(message, category, filename, lineno, file, line)
 
-    warnings.showwarning = one_line
     try:
-        return args.func(args)
+        with warnings.catch_warnings():
+            from corob.presets import PresetWarning
+
+            # Every run of a command says its warnings (deduplicated above), even in one process.
+            warnings.simplefilter("always", PresetWarning)
+            warnings.showwarning = one_line
+            return args.func(args)
     except BrokenPipeError:  # output piped into head and the like; before OSError, which it is
         _quiet_stdout()
         return 0
     except (UserError, OSError, *extra_errors) as e:
-        print(f"corob {args.command}: error: {e}", file=sys.stderr)
+        print(f"corob {args.command}: error: {single_line(e)}", file=sys.stderr)
         return EXIT_USER_ERROR
     except KeyboardInterrupt:
         print(f"corob {args.command}: interrupted", file=sys.stderr)

@@ -18,7 +18,7 @@ from corob.genome import CPGGenome
 from corob.seeds import run_seeds
 
 #: Bytes of recorded trace per batch of networks in :func:`cpg_properties` (the batch shrinks for long runs).
-_TRACE_BYTES = 256 * 2**20
+_TRACE_BYTES = 64 * 2**20
 
 __all__ = ["CPGProperties", "cpg_properties", "free_swing", "filter_scores"]
 
@@ -54,7 +54,7 @@ def cpg_properties(genomes, *, i_dc: float = 0.5, seed: int = 111, burn_in: int 
     steps = checks.CPG_STEPS.check(steps, "steps")
     if max_lag is not None:
         max_lag = checks.MAX_LAG.check(max_lag, "max_lag")
-    # The recorded traces (steps x 12 float64 per network) stay near 256 MB whatever ``steps``.
+    # The recorded traces (steps x 12 float64 per network) stay near 64 MB whatever ``steps``.
     batch = max(1, min(int(batch), _TRACE_BYTES // (steps * 12 * 8)))
     u0, v0 = initial_cpg_state(seed)
     out: list[CPGProperties] = []
