@@ -29,7 +29,7 @@ import numpy as np
 
 from corob.errors import UserError
 
-from app.onsets import EVENT_CHOICES, INPUT_CHOICES, OnsetDetector
+from app.onsets import EVENT_CHOICES, INPUT_CHOICES, OnsetDetector, detect_onsets
 
 __all__ = ["AudioError", "AudioUnavailable", "AudioInputError", "AudioFileError", "list_devices",
            "MicrophoneSource", "FileSource", "SampleClock", "OutputClock", "open_output", "start_output",
@@ -503,7 +503,7 @@ class FileSource:
     """Onsets or beats of an audio file.
 
     ``events="onsets"``: the onsets, found by the same streaming detector as the microphone's
-    (``offline(d)`` runs it over the file's blocks); ``"beats"``: the beats, from the
+    (``offline(d)``: :func:`~app.onsets.detect_onsets` over the whole file); ``"beats"``: the beats, from the
     whole-file tracker :func:`app.beats.track_beats` (the file is known ahead).  Live, the file plays in real
     time, audibly on the default output when there is one (``play=True``), else silently by
     the clock (``audio_status`` says which); ``poll()`` returns the onsets whose time has come,
@@ -519,8 +519,7 @@ class FileSource:
     OUTPUT_TIMEOUT_S = 5.0
     OUTPUT_BLOCK = 512
 
-    def __init__(self, path, play: bool = True, *, device=None, block: int = 4096, events: str = "onsets",
-                 **detector):
+    def __init__(self, path, play: bool = True, *, device=None, events: str = "onsets", **detector):
         self.path = Path(path)
         self.events = _events_choice(events)
         try:
@@ -545,7 +544,6 @@ class FileSource:
         self.duration_s = data.shape[0] / self.sample_rate
         self.play = bool(play)
         self.device = device
-        self._block = int(block)
         self._detector_kw = detector
         self.detector = OnsetDetector(self.sample_rate, **detector)
         self.name = f"file {self.path.name}" + (" (beats)" if self.events == "beats" else "")
@@ -563,20 +561,16 @@ class FileSource:
         return self._clock.glitches if self._clock is not None else 0
 
     def onsets(self) -> np.ndarray:
-        """All events of the file (s from its start), shape (n,): the onsets (the detector fed
-        block by block) or the beats."""
+        """All events of the file (s from its start), shape (n,): the onsets (:func:`~app.onsets.detect_onsets`)
+        or the beats."""
         if self._onsets is None and self.events == "beats":
             from app.beats import track_beats
 
             self._onsets = track_beats(self.data, self.sample_rate)
         if self._onsets is None:
-            mono = self.data.mean(axis=1)
-            det = OnsetDetector(self.sample_rate, **self._detector_kw)
-            out = []
-            for i in range(0, mono.size, self._block):
-                out += det.process(mono[i:i + self._block])
-            out += det.flush(self.duration_s)  # the look-ahead at the end
-            self._onsets = np.asarray(out, dtype=np.float64)
+            # The streaming detector cuts any block into hops, so the whole file at once gives the
+            # onsets the live stream would.
+            self._onsets = detect_onsets(self.data, self.sample_rate, **self._detector_kw)
         return self._onsets
 
     def offline(self, duration_s: float) -> np.ndarray:
