@@ -147,7 +147,7 @@ def robot_lock(wav, beats_true, events, preset_name=None):
     t8 = float(beats_true[7])
     k = np.arange(len(u)) * units.STEP_S >= t8
     plvs, nm = analysis.limb_locking(u[k], beats_true[beats_true >= t8], t0_s=t8)
-    return float(np.mean(plvs)), f"{nm.n}:{nm.m}", p.name, p.t0_s
+    return float(np.mean(plvs)), f"{nm.n}:{nm.m} index {nm.index:.2f}", p.name, p.t0_s
 
 
 def main():
@@ -223,7 +223,7 @@ def main():
 
     if args.lock:
         print("\n## The robot on pop grooves: PLV of gait events against the true beats after 8 beats\n")
-        print("| groove | preset (T0) | --events beats: PLV (n:m) | --events onsets: PLV (n:m) |")
+        print("| groove | preset (T0) | --events beats: PLV (n:m lock) | --events onsets: PLV (n:m lock) |")
         print("|---|---|---|---|")
         for bpm, preset in ((100, None), (206, None), (100, "N2-3"), (100, "S1-4"), (100, "S5-4"), (110, "S5-4")):
             piece = musicset.pop_groove(Path(args.cache), bpm)

@@ -151,7 +151,7 @@ def test_the_robot_steps_with_the_beat_not_the_notes(music):
     piece = musicset.pop_groove(cache, 100.0, bars=5)  # 20 beats: 12 after the first 8
     plv_beats, nm_beats, _, _ = robot_lock(cache / piece.wav, piece.beats_s, "beats", "S5-4")
     plv_onsets, _, _, _ = robot_lock(cache / piece.wav, piece.beats_s, "onsets", "S5-4")
-    assert plv_beats >= 0.8 and nm_beats == "1:1", (plv_beats, nm_beats)
+    assert plv_beats >= 0.8 and nm_beats.startswith("1:1 "), (plv_beats, nm_beats)
     assert plv_onsets < 0.5, plv_onsets  # fed every note, it does not keep the beat
 
 
