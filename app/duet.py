@@ -41,6 +41,7 @@ SCORE_WINDOW_S = 8.0
 COUPLING = checks.Number(0.0, 10.0, meaning="the height of a heard footstep's impulse, 1 = a tap's")
 DELAY_MS = checks.Number(0.0, 2000.0, meaning="ms added to the one-decision latency")
 ROBOTS = checks.Integer(2, MAX_ROBOTS, meaning="robots")
+REFRACTORY_MS = checks.Number(0.0, 2000.0, meaning="ms within which later footsteps merge into the first")
 
 
 class DuetError(UserError):
@@ -72,11 +73,14 @@ def add_parser(sub) -> None:
                    help="all: every robot hears every other; ring: each hears its two neighbours")
     p.add_argument("--feet", choices=("LH", "RH", "LF", "RF", "all"), default="LH",
                    help="which touchdowns a robot hears: one foot, one impulse per gait cycle (default LH), or all four")
+    p.add_argument("--refractory-ms", type=REFRACTORY_MS, default=200.0,
+                   help="a robot hears at most one footstep per this many ms (default 200): in a group, the others' "
+                        "steps out of step with each other do not pile up into a faster beat")
     p.add_argument("--deaf", default=None, metavar="ROBOTS",
                    help="robots that hear no other robot (letters, e.g. A): a leader the others follow")
     p.add_argument("--adaptive", default="auto", metavar="WHICH",
-                   help="robots whose CPG retunes its tempo to what it hears (corob.adaptive): auto (the faster "
-                        "ones, default), none, all, or letters")
+                   help="robots whose CPG retunes its tempo to what it hears (corob.adaptive): auto (default: each "
+                        "robot that hears a slower one), none, all, or letters")
     p.add_argument("--input", default="none",
                    help="a person joins: none (default) | keyboard | mic[:DEVICE] | FILE | metronome[:BPM[:PATTERN]]")
     p.add_argument("--headless", action="store_true", help="no window, no sound: write the .rrd (auto without a display)")
@@ -381,7 +385,8 @@ def _coupling(args, n):
 
     deaf = parse_robots(args.deaf, n, "--deaf") if args.deaf else ()
     return duet.Coupling(strength=float(args.coupling), delay_s=float(args.delay_ms) / 1000.0,
-                         topology=args.topology, feet=args.feet, deaf=deaf, coupled=not args.uncoupled)
+                         topology=args.topology, feet=args.feet, deaf=deaf, coupled=not args.uncoupled,
+                         refractory_s=float(args.refractory_ms) / 1000.0)
 
 
 def _adaptive(args, n):
@@ -391,12 +396,12 @@ def _adaptive(args, n):
     return parse_robots(args.adaptive, n, "--adaptive")
 
 
-def reference_periods(presets_, adaptive, seeds, duration_s, i_dc, theta_c, person_onsets=()):
+def reference_periods(presets_, adaptive, coupling, seeds, duration_s, i_dc, theta_c, person_onsets=()):
     """Each robot's gait period over the second half of the same run without hearing each other
     (the same seeds, the same person's onsets): what the coupling changed."""
     from corob import duet
 
-    robots, _ = duet.ensemble_robots(presets_, adaptive)
+    robots, _ = duet.ensemble_robots(presets_, adaptive, coupling)
     onsets = np.sort(np.asarray(person_onsets, dtype=float))
     spd = units.STEPS_PER_DECISION
 
@@ -447,7 +452,7 @@ def run(args) -> int:
     text = args.input
     if text != "none" and not realtime and (text == "keyboard" or text.startswith("mic")):
         raise DuetError(f"--input {text} needs real time: a window, or --headless --realtime")
-    robots, adapting = duet.ensemble_robots(chosen, adaptive)
+    robots, adapting = duet.ensemble_robots(chosen, adaptive, coupling)
     ens = duet.Ensemble(robots, coupling, record_steps=not headless)
     scene = duet.Scene([r.body for r in robots])
     names = [p.name for p in chosen]
@@ -538,7 +543,7 @@ def run(args) -> int:
               file=sys.stderr)
     if args.json:
         t_run = session.frame * units.DECISION_S
-        free, _ = reference_periods(chosen, adaptive, seeds, t_run, args.i_dc, args.theta_c, session.person_onsets) \
+        free, _ = reference_periods(chosen, adaptive, coupling, seeds, t_run, args.i_dc, args.theta_c, session.person_onsets) \
             if t_run >= 4.0 else ([0.0] * n, None)
         out = {
             "robots": [{"name": LETTERS[i], "preset": names[i], "t0_s": chosen[i].t0_s, "adaptive": i in adapting,
@@ -552,6 +557,7 @@ def run(args) -> int:
                           for i in range(n)},
             "coupled": not args.uncoupled, "coupling": args.coupling, "delay_ms": args.delay_ms,
             "latency_ms": 1000 * duet.LATENCY_S + args.delay_ms, "topology": args.topology, "feet": args.feet,
+            "refractory_ms": args.refractory_ms,
             "deaf": [LETTERS[i] for i in coupling.deaf], "duration_s": t_run, "seeds": seeds,
             "resets": session.resets,
             "compute_ms_p99": float(np.percentile(ct, 99) * 1000) if ct else 0.0,

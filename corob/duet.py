@@ -91,7 +91,12 @@ class Coupling:
     above the pair m1/m3 slips more often, measured over five seeds); ``delay_s``: added to
     the one-decision latency (:data:`LATENCY_S`); ``topology``: one of :data:`TOPOLOGIES`;
     ``feet``: one of :data:`FEET`; ``deaf``: indices of robots that hear no other robot (a
-    leader); ``coupled``: False makes every robot deaf to the others (a person is still heard).
+    leader); ``coupled``: False makes every robot deaf to the others (a person is still heard);
+    ``refractory_s``: a robot hears at most one footstep per this interval, later ones merging
+    into the first (a person's taps are not thinned).  Two robots are not affected by it (one foot's steps come 0.23 s or
+    more apart), but a robot hearing three others out of step would otherwise get three impulses a
+    cycle and speed up (measured: four identical m3s all-to-all at strength 0.5 reach nm_index 0.09
+    without it, 0.93 with 0.2 s; m1, m3, m1, m3 on a ring 0.36 and 0.97).
     """
 
     strength: float = 0.5
@@ -100,9 +105,10 @@ class Coupling:
     feet: str = "LH"
     deaf: tuple = ()
     coupled: bool = True
+    refractory_s: float = 0.2
 
     def __post_init__(self):
-        for name in ("strength", "delay_s"):
+        for name in ("strength", "delay_s", "refractory_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
                 raise UserError(f"Coupling.{name} must be a finite number, got {v!r}")
@@ -110,6 +116,8 @@ class Coupling:
             raise UserError(f"Coupling.strength must be in [0, 10] (1 = a tap's impulse), got {self.strength!r}")
         if not 0.0 <= self.delay_s <= 2.0:
             raise UserError(f"Coupling.delay_s must be in [0, 2] s, got {self.delay_s!r}")
+        if not 0.0 <= self.refractory_s <= 2.0:
+            raise UserError(f"Coupling.refractory_s must be in [0, 2] s, got {self.refractory_s!r}")
         if self.topology not in TOPOLOGIES:
             raise UserError(f"Coupling.topology must be one of {', '.join(TOPOLOGIES)}; got {self.topology!r}")
         if self.feet not in FEET:
@@ -152,11 +160,16 @@ def hearing(n: int, coupling: Coupling) -> np.ndarray:
 
 
 class _Heard:
-    """Onsets (s, session clock) with their heights, waiting for their CPG steps."""
+    """Onsets (s, session clock) with their heights, waiting for their CPG steps.
 
-    def __init__(self):
+    ``refractory_s``: an onset within this long after the last one taken is not heard (it merges
+    with it), so a robot hearing several others out of step hears at most one beat per interval."""
+
+    def __init__(self, refractory_s: float = 0.0):
         self.times: list[float] = []
         self.heights: list[float] = []
+        self.refractory_s = refractory_s
+        self.last = -math.inf
 
     def push(self, t: float, height: float) -> None:
         self.times.append(t)
@@ -168,9 +181,12 @@ class _Heard:
         spd = units.STEPS_PER_DECISION
         first = frame * spd
         used, keep_t, keep_h = [], [], []
-        for t, hgt in zip(self.times, self.heights):
+        for t, hgt in sorted(zip(self.times, self.heights)):
             k = int(math.floor(t / units.STEP_S + 1e-9)) - first
             if k < spd:
+                if t - self.last < self.refractory_s - 1e-12:
+                    continue
+                self.last = t
                 k = max(k, 0)
                 out[k] = max(out[k], hgt)
                 used.append(t)
@@ -222,8 +238,14 @@ class Ensemble:
     then :meth:`frame` per decision.
     """
 
-    def __init__(self, robots, coupling: Coupling = Coupling(), *, record_steps: bool = False):
+    def __init__(self, robots, coupling: Coupling = Coupling(), *, record_steps: bool = False, time_scales=None):
         self.robots = list(robots)
+        # A fixed CPG time scale c per robot (its period about c x T0, docs/model.md 1.1): one champion
+        # at another natural period, for maps over the period ratio.  An adaptive robot retunes its own.
+        self.time_scales = None if time_scales is None else [float(c) for c in time_scales]
+        if self.time_scales is not None and (len(self.time_scales) != len(self.robots)
+                                             or not all(0.3 <= c <= 3.0 for c in self.time_scales)):
+            raise UserError(f"time_scales must give one number in [0.3, 3] per robot, got {time_scales!r}")
         if len({id(r.body) for r in self.robots}) != len(self.robots):
             raise UserError("every robot of an ensemble needs its own Body")
         self.coupling = coupling
@@ -231,7 +253,7 @@ class Ensemble:
         self.record_steps = record_steps
         self._rec = [StepRecorder(r.body) for r in self.robots]
         self._feet = [np.zeros(4, dtype=bool) for _ in self.robots]
-        self._heard = [_Heard() for _ in self.robots]
+        self._heard = [_Heard(coupling.refractory_s) for _ in self.robots]
         self._tr_u = [np.empty((units.STEPS_PER_DECISION, 12, 1)) for _ in self.robots]
         self._mask = coupling.foot_mask
         self._min_air = int(round(MIN_AIR_S / self.robots[0].body.timestep_s)) if self.robots else 1
@@ -247,11 +269,13 @@ class Ensemble:
         seeds = list(seeds)
         if len(seeds) != self.n:
             raise UserError(f"give one seed per robot: {self.n} robots, {len(seeds)} seeds")
-        for r, s in zip(self.robots, seeds):
+        for k, (r, s) in enumerate(zip(self.robots, seeds)):
             r.reset(int(s), burn_in_i_dc=i_dc, theta_c=theta_c)
+            if self.time_scales is not None and r.adaptive is None:
+                r.time_scale = self.time_scales[k]
         self._feet = [r.body.foot_contacts() for r in self.robots]
         self._air = [np.where(f, 0, self._min_air) for f in self._feet]
-        self._heard = [_Heard() for _ in self.robots]
+        self._heard = [_Heard(self.coupling.refractory_s) for _ in self.robots]
         self.frame_index = 0
 
     def frame(self, i_dc: float, theta_c: float, external=None) -> EnsembleFrame:
@@ -313,14 +337,15 @@ class DuetRun:
 
 
 def run(robots, duration_s: float, *, coupling: Coupling = Coupling(), seeds=None, i_dc: float = 0.5,
-        theta_c: float = 0.0, external=None, on_frame=None) -> DuetRun:
+        theta_c: float = 0.0, external=None, on_frame=None, time_scales=None) -> DuetRun:
     """Run an :class:`Ensemble` headless for ``duration_s`` s and keep everything measured.
 
     ``seeds``: one per robot (default 111, 112, ...); ``external``: None or a callable
-    ``frame -> (12,) impulses`` every robot hears; ``on_frame(EnsembleFrame)`` after each decision.
+    ``frame -> (12,) impulses`` every robot hears; ``on_frame(EnsembleFrame)`` after each decision;
+    ``time_scales``: see :class:`Ensemble`.
     """
     robots = list(robots)
-    ens = Ensemble(robots, coupling)
+    ens = Ensemble(robots, coupling, time_scales=time_scales)
     ens.reset(seeds if seeds is not None else [111 + i for i in range(len(robots))], i_dc=i_dc, theta_c=theta_c)
     frames = int(round(duration_s / units.DECISION_S))
     if frames < 1:
@@ -345,12 +370,12 @@ def run(robots, duration_s: float, *, coupling: Coupling = Coupling(), seeds=Non
     return DuetRun(u=u, stim=stim, touchdowns=tds, heard=heard, upright=upright, duration_s=frames * units.DECISION_S)
 
 
-def adaptive_robots(natural_periods_s, which="auto") -> tuple:
+def adaptive_robots(natural_periods_s, which="auto", hears=None) -> tuple:
     """Which robots retune their CPG's time scale to what they hear (:mod:`corob.adaptive`).
 
-    ``which``: ``"auto"`` (every robot whose natural period is shorter than the ensemble's
-    longest: the faster ones slow down to meet the slower), ``"none"``, ``"all"``, or an
-    iterable of robot indices.  Why auto is the default: a filter pulls its CPG to slower beats
+    ``which``: ``"auto"`` (every robot that hears a robot with a longer natural period: the
+    faster ones slow down to meet the slower; ``hears`` is :func:`hearing`'s matrix, None: all
+    hear all), ``"none"``, ``"all"``, or an iterable of robot indices.  Why auto is the default: a filter pulls its CPG to slower beats
     far more easily than to faster ones (every preset's filter fails at beats a little faster
     than its own rhythm, :mod:`corob.adaptive`), so two fixed CPGs with natural periods 0.233 and
     0.333 s never meet (measured: nm_index 0.05-0.3 at every coupling 0.5-1.5 and delay 0-0.16 s,
@@ -365,8 +390,9 @@ def adaptive_robots(natural_periods_s, which="auto") -> tuple:
         if which == "all":
             return tuple(range(n))
         if which == "auto":
-            top = max(periods) if periods else 0.0
-            return tuple(i for i, p in enumerate(periods) if 0.0 < p < top - 1e-9)
+            h = np.ones((n, n), dtype=bool) if hears is None else np.asarray(hears, dtype=bool)
+            return tuple(i for i, p in enumerate(periods)
+                         if p > 0.0 and any(h[i, j] and periods[j] > p + 1e-9 for j in range(n) if j != i))
         raise UserError(f"adaptive must be auto, none, all or robot indices; got {which!r}")
     out = tuple(sorted(set(int(i) for i in which)))
     bad = [i for i in out if not 0 <= i < n]
@@ -375,17 +401,19 @@ def adaptive_robots(natural_periods_s, which="auto") -> tuple:
     return out
 
 
-def ensemble_robots(presets, adaptive="auto"):
+def ensemble_robots(presets, adaptive="auto", coupling: Coupling | None = None):
     """One :class:`~corob.robot.Robot`, each on its own :class:`~corob.body.Body`, per
     :class:`corob.presets.Preset` (a preset may appear more than once); the robots named by
     :func:`adaptive_robots` get corob's adaptive time scale, with the preset's T0 as its base
-    period (a preset's own play mode, if it has one, is kept).  Returns (robots, adaptive indices)."""
+    period (a preset's own play mode, if it has one, is kept); ``coupling`` says who hears whom for
+    ``"auto"`` (None: all hear all).  Returns (robots, adaptive indices)."""
     from corob.adaptive import AdaptiveTimeScale
     from corob.body import Body
     from corob.robot import Robot
 
     presets = list(presets)
-    which = adaptive_robots([p.t0_s for p in presets], adaptive)
+    which = adaptive_robots([p.t0_s for p in presets], adaptive,
+                            None if coupling is None else hearing(len(presets), coupling))
     robots = []
     for i, p in enumerate(presets):
         ad = p.adaptive

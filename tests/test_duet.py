@@ -15,8 +15,9 @@ from corob.errors import UserError
 #: The pair the issue names: T0 0.233 s and 0.333 s.
 PAIR = ("cpg-normal-seeded-m1", "cpg-normal-seeded-m3")
 #: The lock is reached within this many gait cycles (of the faster robot, at the locked period)
-#: from every starting phase tried: measured 10-49 over six seed pairs, 30 s runs.
-MAX_CYCLES_TO_LOCK = 60
+#: from every starting phase tried: measured 10-22 over six seed pairs, 30 s runs (the sliding
+#: 6 s window that measures it is itself about 17 cycles long).
+MAX_CYCLES_TO_LOCK = 40
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +46,9 @@ def test_bad_coupling_is_one_clear_error(kw, words):
 
 def test_adaptive_auto_picks_the_faster_robots():
     assert duet.adaptive_robots([0.233, 0.333]) == (0,)
+    # A deaf fast robot hears nobody slower, so it does not adapt (a leader keeps its tempo).
+    assert duet.adaptive_robots([0.233, 0.333], hears=duet.hearing(2, duet.Coupling(deaf=(0,)))) == ()
+    assert duet.adaptive_robots([0.2, 0.3, 0.25], hears=duet.hearing(3, duet.Coupling())) == (0, 2)
     assert duet.adaptive_robots([0.3, 0.3]) == ()
     assert duet.adaptive_robots([0.2, 0.3], "all") == (0, 1)
     assert duet.adaptive_robots([0.2, 0.3], [1]) == (1,)
@@ -57,7 +61,7 @@ def test_a_heard_footstep_is_an_impulse_one_decision_plus_the_delay_later(pair):
     falls in, with the coupling's height; B is deaf and hears nothing."""
     robots, _ = duet.ensemble_robots(pair, "none")
     delay = 0.03
-    c = duet.Coupling(strength=0.7, delay_s=delay, deaf=(1,))
+    c = duet.Coupling(strength=0.7, delay_s=delay, deaf=(1,), refractory_s=0.0)
     r = duet.run(robots, 6.0, coupling=c, seeds=[5, 6])
     lh_b = np.array([t for t, leg in r.touchdowns[1] if leg == 0])
     assert lh_b.size >= 10
@@ -130,3 +134,18 @@ def test_each_robot_has_its_own_voice():
     assert np.abs(track[4800:5400]).max() > 0.1 and np.abs(track[14400:15000]).max() > 0.1
     with pytest.raises(ValueError, match="voice"):
         sonify.footstep_kind(0, voice=sonify.VOICES)
+
+
+def test_a_group_finds_one_beat(pair):
+    """Four copies of m3 all-to-all, and m1, m3, m1, m3 on a ring (each m1 adapts): every pair locks 1:1.
+    The refractory interval is what makes it work: without it each robot hears up to three beats a cycle."""
+    m1, m3 = pair
+    for group, topology in (([m3] * 4, "all"), ([m1, m3, m1, m3], "ring")):
+        c = duet.Coupling(topology=topology)
+        robots, adapting = duet.ensemble_robots(group, "auto", c)
+        assert adapting == (() if topology == "all" else (0, 2))
+        s = duet.scores(duet.run(robots, 30.0, coupling=c, seeds=[1, 2, 3, 4]).u)
+        assert s.nm == "1:1" and s.nm_index >= 0.9, (topology, s)
+    c = duet.Coupling(refractory_s=0.0)
+    robots, _ = duet.ensemble_robots([m3] * 4, "auto", c)
+    assert duet.scores(duet.run(robots, 30.0, coupling=c, seeds=[1, 2, 3, 4]).u).nm_index < 0.6
