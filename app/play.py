@@ -110,11 +110,11 @@ def _source(text: str, t0_s: float | None, seed: int, *, headless: bool, events:
             raise PlayError(str(e)) from None
     events = events or "beats"
     if text == "keyboard":
-        from app.keyboard import TapSource
+        from .keyboard import TapSource
 
         return TapSource()
     if text == "mic" or text.startswith("mic:"):
-        from app.audio import AudioInputError, MicrophoneSource
+        from .audio import AudioInputError, MicrophoneSource
 
         dev = text.split(":", 1)[1] if ":" in text else None
         try:
@@ -122,7 +122,7 @@ def _source(text: str, t0_s: float | None, seed: int, *, headless: bool, events:
         except AudioInputError as e:
             raise PlayError(str(e)) from None
     if text == "metronome" or text.startswith("metronome:"):
-        from app.metronome import Metronome, parse_metronome
+        from .metronome import Metronome, parse_metronome
 
         if text in ("metronome", "metronome:auto"):
             if not t0_s:
@@ -134,7 +134,7 @@ def _source(text: str, t0_s: float | None, seed: int, *, headless: bool, events:
             raise PlayError(str(e)) from None
         # The session's sound (app.sound) clicks the beats, on the window's delay.
         return Metronome(spec, seed=seed, audible=False)
-    from app.audio import AudioFileError, FileSource
+    from .audio import AudioFileError, FileSource
 
     path = Path(text)
     if not path.exists():
@@ -228,9 +228,9 @@ def run(args) -> int:
     from corob.body import Body
     from corob.robot import Robot
 
-    from app.rerun_log import RerunLogger
-    from app.session import Controls, Session
-    from app.viewer import Viewer, display_available
+    from .rerun_log import RerunLogger
+    from .session import Controls, Session
+    from .viewer import Viewer, display_available
 
     headless = args.headless
     if not headless and not display_available():
@@ -248,7 +248,7 @@ def run(args) -> int:
     wav = _check_wav(args.wav)
     rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn else None)
     if rrd is not None:
-        from app.rerun_log import check_rrd
+        from .rerun_log import check_rrd
 
         try:
             check_rrd(rrd)  # before anything runs
@@ -279,7 +279,7 @@ def run(args) -> int:
     terminal = None
     speaker = None
     if not headless and sounds is not SoundSet.OFF:
-        from app.sound import SoundOut
+        from .sound import SoundOut
 
         speaker = SoundOut(sounds)
     session = Session(robot, source, sinks=sinks, realtime=True if not headless else args.realtime,
@@ -312,17 +312,17 @@ def run(args) -> int:
         # The session copied its sinks when it was made: the window joins the session's own list.
         session.sinks.append(viewer)
         session.stop_when = lambda: not viewer.running
-    elif args.realtime and args.input == "keyboard":
-        from app.keyboard import KeyboardInputError, TerminalTaps
+    try:  # from here on, whatever happens (Ctrl-C included), the window and the files are closed
+        if headless and args.realtime and args.input == "keyboard":
+            from .keyboard import KeyboardInputError, TerminalTaps
 
-        try:
-            terminal = TerminalTaps(on_tap=tap, on_key=on_key)
-            terminal.start()
-        except KeyboardInputError as e:
-            raise PlayError(str(e)) from None
-    print(f"corob play: {name} on the {body_name} body, input {source.name}"
-          + (f", recording {rrd}" if rrd else ""), file=sys.stderr)
-    try:
+            try:
+                terminal = TerminalTaps(on_tap=tap, on_key=on_key)
+                terminal.start()
+            except KeyboardInputError as e:
+                raise PlayError(str(e)) from None
+        print(f"corob play: {name} on the {body_name} body, input {source.name}"
+              + (f", recording {rrd}" if rrd else ""), file=sys.stderr)
         session.run()
     except KeyboardInterrupt:
         pass
@@ -341,7 +341,7 @@ def run(args) -> int:
             print(f"corob play: wrote {wav} ({t_end:.1f} s: {sum(1 for _, k in session.sound_events if k < 0)} "
                   f"beats, {sum(1 for _, k in session.sound_events if k >= 0)} footsteps)", file=sys.stderr)
     if speaker is not None:
-        print(f"corob play: sound {speaker.status}; {speaker.played} sounds, {speaker.late} late", file=sys.stderr)
+        print(f"corob play: sound {speaker.summary()}", file=sys.stderr)
     elif viewer is None and args.sound not in (None, "off"):
         print("corob play: headless runs make no sound; --wav FILE records it", file=sys.stderr)
     ct = sorted(session.compute_times)

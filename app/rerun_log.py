@@ -9,8 +9,8 @@ Entity paths (timeline ``sim_time``, seconds of session time; ``frame``, the dec
 * ``neurons/cpg`` (12 series ``<limb>_<A|B|IN>``) at every CPG step (8.33 ms), and
   ``neurons/filter`` (6 series) per decision: neuron states u.
 * ``stimulus/impulse`` (0/1) and ``stimulus/filtered`` (I_f), at every CPG step.
-* ``contacts`` (4 series, 0/1) per decision; ``footsteps``: one point per foot touchdown at the
-  physics step it landed, valued by its leg (0..3, CPG order).
+* ``contacts`` (4 series, 0/1) per decision; ``footsteps`` (4 series): a row at each physics
+  step where a foot landed, 1 for the legs that landed then, 0 for the others.
 
 Multi-series entities are one ``Scalars`` batch a row: a frame is a handful of log calls, not
 dozens, which keeps logging inside the real-time budget.
@@ -153,7 +153,7 @@ class RerunLogger:
             rec.log(series, rr.SeriesLines(names=names), static=True)
         rec.log("stimulus/impulse", rr.SeriesPoints(names="impulse", markers="circle"), static=True)
         rec.log("stimulus/filtered", rr.SeriesLines(names="I_f"), static=True)
-        rec.log("footsteps", rr.SeriesPoints(names="leg (0 LH, 1 RH, 2 LF, 3 RF)", markers="diamond"), static=True)
+        rec.log("footsteps", rr.SeriesPoints(names=list(LIMBS), markers="diamond"), static=True)
 
     # -- per decision ---------------------------------------------------------------------
     def frame(self, rec_, scores: dict, body) -> None:
@@ -186,11 +186,14 @@ class RerunLogger:
         rec.send_columns("stimulus/impulse", indexes=[times], columns=rr.Scalars.columns(scalars=rec_.stim))
         rec.send_columns("stimulus/filtered", indexes=[times], columns=rr.Scalars.columns(scalars=rec_.lowpass))
         if rec_.touchdowns:
-            # At the physics step each foot landed (5 ms), valued by its leg 0..3 (CPG order).
-            t_td = np.array([t for t, _ in rec_.touchdowns])
-            legs = np.array([float(g) for _, g in rec_.touchdowns])
-            rec.send_columns("footsteps", indexes=[rr.TimeColumn("sim_time", duration=t_td)],
-                             columns=rr.Scalars.columns(scalars=legs))
+            # At the physics step each foot landed (5 ms): one row of 4 per landing time, 1 for
+            # each leg that landed then (two feet of a trot often land in the same step), else 0.
+            times_td = sorted({t for t, _ in rec_.touchdowns})
+            rows = np.zeros((len(times_td), 4))
+            for t, g in rec_.touchdowns:
+                rows[times_td.index(t), g] = 1.0
+            rec.send_columns("footsteps", indexes=[rr.TimeColumn("sim_time", duration=np.array(times_td))],
+                             columns=rr.Scalars.columns(scalars=rows.ravel()).partition([4] * len(times_td)))
 
     def event(self, text: str, level: str = "INFO") -> None:
         self.rec.log("log", self.rr.TextLog(text, level=level))

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from corob import analysis, units
-from corob.body import StepRecorder, touchdowns
+from corob.body import Footsteps, StepRecorder
 from corob.robot import Robot
 from corob.sonify import BEAT
 
@@ -299,7 +299,7 @@ class Session:
         #: latency and a margin for the decision's compute (set when the run starts)
         self.display_delay_s = units.DECISION_S + DISPLAY_MARGIN_S
         self._steps = StepRecorder(robot.body)
-        self._feet = np.zeros(4, dtype=bool)
+        self._feet = Footsteps(robot.body.timestep_s)
 
     def stop(self) -> None:
         self._stop = True
@@ -336,7 +336,10 @@ class Session:
                     self.queue.push(self.source.offline(self.duration_s or 60.0))
         # Read after start(): an audio input knows its real stream latency only once it is open.
         latency = float(getattr(self.source, "latency_s", 0.0) or 0.0)
-        self.display_delay_s = units.DECISION_S + latency + DISPLAY_MARGIN_S
+        # The speaker's callback fills its blocks ahead of time (its lead): a footstep must be
+        # queued before then, so the sound, and the window with it, trail by that much more.
+        lead = self.sound.ahead_s() if self.sound is not None and self.sound.active else 0.0
+        self.display_delay_s = units.DECISION_S + latency + lead + DISPLAY_MARGIN_S
         if self.sound is not None:
             self.sound.delay_s = self.display_delay_s
         for s in self.sinks:
@@ -418,7 +421,7 @@ class Session:
         else:
             self.reset()
         self.tracker = SyncTracker(self.tracker.window_steps * units.STEP_S)
-        self._feet = self.robot.body.foot_contacts()
+        self._feet.reset(self.robot.body.foot_contacts())
         if announce:
             self.event("reset")
 
@@ -440,9 +443,7 @@ class Session:
                              observer=rec_steps, observe_every=1)
         body = self.robot.body
         # A contact row is read after its physics step and shows the state at that step's start.
-        k, leg = touchdowns(rec_steps.contacts[:rec_steps.n], self._feet)
-        if rec_steps.n:
-            self._feet = rec_steps.contacts[rec_steps.n - 1].copy()
+        k, leg = self._feet.update(rec_steps.contacts[:rec_steps.n])
         steps_at = [(t_frame + float(i) * body.timestep_s, int(g)) for i, g in zip(k, leg)]
         self.touchdown_count += len(steps_at)
         sounds = steps_at + ([(float(t), BEAT) for t in used] if self.beat_sound else [])

@@ -53,6 +53,9 @@ class SoundOut:
         self._pending: list[tuple[float, int]] = []
         self._stream = None
         self._clock = None
+        #: how far ahead of the speaker the callback fills its blocks (s), a slowly decaying maximum
+        self.lead_s: float | None = None
+        self._rate = 0.0
 
     @property
     def active(self) -> bool:
@@ -63,7 +66,7 @@ class SoundOut:
         return self._clock.glitches if self._clock is not None else 0
 
     def start(self, t0: float) -> bool:
-        from app.audio import AudioUnavailable, OutputClock, close_stream, open_output
+        from .audio import AudioUnavailable, OutputClock, close_stream, open_output
 
         if self.sounds is SoundSet.OFF:
             self.status = "off (--sound off)"
@@ -74,6 +77,7 @@ class SoundOut:
             self.status = f"silent: {e}"
             return False
         try:
+            self._rate = float(sr)
             self._clock = OutputClock(stream, sr, self.BLOCK, t0)
             stream.start()
         except Exception as e:  # PortAudioError on start: the session runs on, silent
@@ -82,7 +86,7 @@ class SoundOut:
             self.status = f"silent: cannot start audio output ({e})"
             return False
         self._stream = stream
-        self.status = f"{self.sounds.value} on {name} at {sr:g} Hz, {self.delay_s * 1000:.0f} ms behind the beat clock"
+        self.status = f"{self.sounds.value} on {name} at {sr:g} Hz"
         return True
 
     def wait_ready(self, timeout_s: float | None = None) -> bool:
@@ -92,7 +96,24 @@ class SoundOut:
             if time.perf_counter() > deadline:
                 return False
             time.sleep(0.01)
+        if self._clock is not None:
+            time.sleep(0.1)  # a few settled callbacks, to measure their lead
         return self._clock is not None
+
+    def summary(self) -> str:
+        """One line: what played, how many late, and the delay from event to speaker."""
+        if not self.active and not self.played:
+            return self.status
+        lags = np.asarray(self.lags_s)
+        lag = f", event to speaker median {np.median(lags) * 1000:.0f} ms (max {lags.max() * 1000:.0f})" if lags.size else ""
+        return (f"{self.status}, {self.delay_s * 1000:.0f} ms behind the session clock as the window; "
+                f"{self.played} sounds, {self.late} late{lag}")
+
+    def ahead_s(self) -> float:
+        """How long before its time an event must be queued: the callback's measured lead
+        (after :meth:`wait_ready`) and one block."""
+        block = self.BLOCK / self._rate if self._rate else 0.0
+        return (self.lead_s or 0.0) + block
 
     def shift(self, seconds: float) -> None:
         """The session clock's zero moved later by ``seconds``: so does the speaker's."""
@@ -110,7 +131,7 @@ class SoundOut:
                 bisect.insort(self._pending, ev)
 
     def stop(self) -> None:
-        from app.audio import close_stream
+        from .audio import close_stream
 
         stream, self._stream = self._stream, None
         close_stream(stream)
@@ -136,6 +157,8 @@ class SoundOut:
             clock = self._clock
             if clock is not None and clock.update(time_info, n, status):
                 t_block = clock.session_time(n)  # when this block's first sample is heard
+                lead = t_block - (time.perf_counter() - clock.t0)
+                self.lead_s = lead if self.lead_s is None else max(0.99 * self.lead_s, lead)
                 t_end = t_block + frames / sample_rate
                 with self._lock:
                     i = bisect.bisect_left(self._pending, (t_end - self.delay_s, -2))

@@ -104,12 +104,16 @@ class Viewer:
         self.data = mujoco.MjData(body.model)
         self.data.qpos[:] = body.data.qpos
         mujoco.mj_forward(body.model, self.data)
+        before = set(threading.enumerate())
         try:
             self.handle = mujoco.viewer.launch_passive(body.model, self.data, key_callback=self._key,
                                                        show_left_ui=show_ui, show_right_ui=show_ui)
         except Exception as e:
             raise RuntimeError(f"cannot open the MuJoCo viewer ({e}); use --headless to record an .rrd instead, "
                                "or run under a display (e.g. xvfb-run)") from e
+        # MuJoCo's render thread: it must have finished (simulate.destroy()) before the
+        # interpreter's exit runs glfw.terminate, or the process aborts on a held mutex.
+        self._render_threads = [t for t in threading.enumerate() if t not in before]
         with self.handle.lock():
             cam = self.handle.cam
             cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
@@ -296,12 +300,8 @@ class Viewer:
             if th is not None:
                 th.join(timeout=5.0)
         self.handle.close()
-        # Let the viewer's render thread finish before the interpreter tears down: exiting
-        # while it still holds its mutex aborts the process (seen under Xvfb).
-        deadline = time.perf_counter() + 5.0
-        while self.handle.is_running() and time.perf_counter() < deadline:
-            time.sleep(0.01)
-        time.sleep(0.1)
+        for th in self._render_threads:
+            th.join(timeout=10.0)
 
     @property
     def display_hz(self) -> float:

@@ -62,6 +62,8 @@ except (AttributeError, OSError, RuntimeError) as _e:
 __all__ = [
     "PAPER_THETA_C",
     "StepRecorder",
+    "Footsteps",
+    "MIN_AIR_S",
     "touchdowns",
     "LIMBS",
     "Morphology",
@@ -698,6 +700,47 @@ class StepRecorder:
             self.qpos[i] = body.data.qpos
             self.contacts[i] = body.foot_contacts()
             self.n = i + 1
+
+
+#: A foot lands only after this long in the air: a stance foot that chatters (loses the floor
+#: for a physics step or two, common in fast gaits) is not a new footstep.
+MIN_AIR_S = 0.04
+
+
+class Footsteps:
+    """Footsteps across decisions: a foot that touches the floor after at least ``min_air_s``
+    in the air (see :data:`MIN_AIR_S`).  The one rule for what counts as a step, shared by the
+    window, the sound and robots that hear each other.
+
+    ``update(contacts)`` takes one decision's contact rows (n, 4) bool (a :class:`StepRecorder`'s)
+    and returns ``(step, leg)`` int arrays, ``step`` indexing those rows; ``reset(contacts)``
+    restarts from the feet's current contacts (4,).
+    """
+
+    def __init__(self, timestep_s: float, min_air_s: float = MIN_AIR_S):
+        if not (math.isfinite(timestep_s) and timestep_s > 0):
+            raise ValueError(f"timestep_s must be a positive number of seconds, got {timestep_s!r}")
+        self.min_air = max(1, int(round(min_air_s / timestep_s)))
+        self._air = np.zeros(4, dtype=np.int64)  # physics steps each foot has been in the air
+
+    def reset(self, contacts) -> None:
+        self._air[:] = np.where(np.asarray(contacts, dtype=bool), 0, self.min_air)
+
+    def update(self, contacts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c = np.asarray(contacts, dtype=bool)
+        steps, legs = [], []
+        air = self._air
+        for k in range(c.shape[0]):
+            row = c[k]
+            for g in range(4):
+                if row[g]:
+                    if air[g] >= self.min_air:
+                        steps.append(k)
+                        legs.append(g)
+                    air[g] = 0
+                else:
+                    air[g] += 1
+        return np.asarray(steps, dtype=np.int64), np.asarray(legs, dtype=np.int64)
 
 
 def touchdowns(contacts: np.ndarray, before: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
