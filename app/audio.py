@@ -29,7 +29,7 @@ import numpy as np
 
 from corob.errors import UserError
 
-from app.onsets import EVENT_CHOICES, INPUT_CHOICES, OnsetDetector, detect_onsets
+from .onsets import EVENT_CHOICES, INPUT_CHOICES, OnsetDetector, detect_onsets
 
 __all__ = ["AudioError", "AudioUnavailable", "AudioInputError", "AudioFileError", "list_devices",
            "MicrophoneSource", "FileSource", "SampleClock", "OutputClock", "open_output", "start_output",
@@ -335,7 +335,7 @@ class MicrophoneSource:
         self._max_channels = int(info["max_input_channels"])
         self.sample_rate = float(sample_rate or info["default_samplerate"])
         if self.events == "beats":
-            from app.beats import LiveBeatTracker
+            from .beats import LiveBeatTracker
 
             self.detector = LiveBeatTracker(self.sample_rate)
         else:
@@ -564,7 +564,7 @@ class FileSource:
         """All events of the file (s from its start), shape (n,): the onsets (:func:`~app.onsets.detect_onsets`)
         or the beats."""
         if self._onsets is None and self.events == "beats":
-            from app.beats import track_beats
+            from .beats import track_beats
 
             self._onsets = track_beats(self.data, self.sample_rate)
         if self._onsets is None:

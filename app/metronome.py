@@ -343,13 +343,13 @@ class Metronome:
     # -- the audible click -------------------------------------------------------------------
 
     def _close_output(self) -> None:
-        from app.audio import close_stream
+        from .audio import close_stream
 
         stream, self._stream = self._stream, None
         close_stream(stream)
 
     def _open_output(self) -> bool:
-        from app.audio import start_output
+        from .audio import start_output
 
         out = start_output(self._callback_factory, self._t0, device=self.device, blocksize=self.OUTPUT_BLOCK)
         self._stream, self._clock = out.stream, out.clock

@@ -292,3 +292,20 @@ def test_the_package_ships_the_model_doc():
 
     shipped = Path(importlib.resources.files("corob") / "data" / "model.md")
     assert shipped.read_text() == MODEL_DOC.read_text()
+
+
+def test_the_app_layer_imports_itself_relatively_so_it_works_as_corob_app():
+    """Installed, app/ is the package corob_app (no top-level "app" to collide with another's)."""
+    bad = []
+    for m, p in APP.items():
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.ImportFrom) and not node.level and (node.module or "").split(".")[0] == "app":
+                bad.append(f"{p.relative_to(ROOT)}:{node.lineno}: from {node.module} import ...")
+            elif isinstance(node, ast.Import) and any(a.name.split(".")[0] == "app" for a in node.names):
+                bad.append(f"{p.relative_to(ROOT)}:{node.lineno}: import app...")
+    assert not bad, "\n".join(bad)
+    tomllib = pytest.importorskip("tomllib")
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert cfg["project"]["scripts"]["corob"] == "corob_app.cli:main"
+    assert "corob_app" in cfg["tool"]["setuptools"]["packages"] and "app" not in cfg["tool"]["setuptools"]["packages"]
+    assert (ROOT / "corob_app").resolve() == (ROOT / "app").resolve()
