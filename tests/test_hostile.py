@@ -260,6 +260,12 @@ def test_out_refuses_a_folder_that_is_not_a_corob_run(capsys, tmp_path):
     refused(capsys, "evolve", "cpg", "--out", d, says=("notes.txt",))
 
 
+def test_an_unknown_body_is_refused_before_the_run_folder_is_made(capsys, tmp_path):
+    refused(capsys, "evolve", "cpg", "--out", tmp_path / "r", "--body", "tall", "--workers", "1",
+            says=("body", "normal, short", "'tall'"))
+    assert not (tmp_path / "r").exists()
+
+
 def test_a_failed_resume_writes_nothing(capsys, small_run):
     cfg = small_run / "done" / "config.json"
     before = cfg.read_bytes()

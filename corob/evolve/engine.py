@@ -96,6 +96,10 @@ class EvolutionConfig:
     def __post_init__(self):
         if self.stage not in ("cpg", "filter"):
             raise EvolutionError(f"stage must be 'cpg' or 'filter', got {self.stage!r}")
+        from corob.body import MORPHOLOGIES
+
+        if self.body not in MORPHOLOGIES:  # checked here, not in a worker after the run folder is made
+            raise EvolutionError(f"body must be one of {', '.join(sorted(MORPHOLOGIES))}, got {self.body!r}")
         if self.pop < 4 or self.pop % 4:
             raise EvolutionError(f"pop must be a positive multiple of 4 (NSGA-III's MU), got {self.pop}")
         if self.generations < 1:
