@@ -98,6 +98,32 @@ def _champions_embodied(champs, args) -> int:
     return 0
 
 
+def model_section(text: str, section: str | None) -> str:
+    """docs/model.md whole (``section`` None) or one numbered section with its subsections ("10", "6.3")."""
+    import re
+
+    if section is None:
+        return text
+    if not re.fullmatch(r"\d+(\.\d+)?", section):
+        raise UsageError(f"a section is a number like 10 or 6.3, got {section!r}")
+    lines = text.splitlines()
+    depth = 2 if "." not in section else 3
+    start = next((i for i, s in enumerate(lines) if re.match(rf"#{{{depth}}} {re.escape(section)}\.? ", s)), None)
+    if start is None:
+        found = [m.group(1) for s in lines if (m := re.match(r"#{2,3} (\d+(?:\.\d+)?)", s))]
+        raise UsageError(f"docs/model.md has no section {section}; sections: {', '.join(found)}")
+    end = next((i for i in range(start + 1, len(lines)) if re.match(rf"#{{2,{depth}}} \d", lines[i])), len(lines))
+    return "\n".join(lines[start:end]).rstrip() + "\n"
+
+
+def _cmd_model(args) -> int:
+    import importlib.resources
+
+    text = (importlib.resources.files("corob") / "data" / "model.md").read_text(encoding="utf-8")
+    sys.stdout.write(model_section(text, args.section))
+    return 0
+
+
 def _cmd_champions(args) -> int:
     from corob import analysis, paperdata, units
     from corob.disembodied import cpg_properties
@@ -119,7 +145,7 @@ def _cmd_champions(args) -> int:
         return 0
     print(f"The paper's {len(rows)} champion CPGs, disembodied at I_DC={args.i_dc} (seed {args.seed}).")
     print("period: corob's true autocorrelation lag; paper T0: the brain file's header, which is one")
-    print("CPG step (8.3 ms) short by the reference's off-by-one (docs/model.md §10 item 3).\n")
+    print("CPG step (8.3 ms) short by the reference's off-by-one (docs/model.md §10 item 3; `corob model 10`).\n")
     print(f"{'name':6} {'body':6} {'period_s':>9} {'paper T0':>9} {'match':>6} {'corrmax':>8}  gait")
     n_match = 0
     for r in rows:
@@ -652,6 +678,10 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="the embedded default job: the paper's champions, analysed")
     d.set_defaults(func=_cmd_champions, body=None, i_dc=0.5, seed=111, json=False)
+
+    m = sub.add_parser("model", help="print docs/model.md (shipped with corob), or one section: the model and corob's choices")
+    m.add_argument("section", nargs="?", help="a section number such as 10 or 6.3 (the references say docs/model.md §N)")
+    m.set_defaults(func=_cmd_model)
     for add in extra_commands:
         add(sub)
     return p

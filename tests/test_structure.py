@@ -309,3 +309,16 @@ def test_the_app_layer_imports_itself_relatively_so_it_works_as_corob_app():
     assert cfg["project"]["scripts"]["corob"] == "corob_app.cli:main"
     assert "corob_app" in cfg["tool"]["setuptools"]["packages"] and "app" not in cfg["tool"]["setuptools"]["packages"]
     assert (ROOT / "corob_app").resolve() == (ROOT / "app").resolve()
+
+
+def test_corob_model_prints_a_section_of_the_shipped_doc(capsys):
+    from corob import cli
+
+    assert cli.main(["model", "10"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("## 10. ") and "\n15. " in out and "## 11." not in out
+    assert cli.main(["model", "6.3"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("### 6.3 ") and "### 6.4" not in out and "420" in out
+    assert cli.main(["model", "13"]) == 2
+    assert "no section 13; sections: 1, 1.1" in capsys.readouterr().err
