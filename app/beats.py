@@ -60,10 +60,10 @@ def beat_envelope(signal, sample_rate: float) -> tuple[np.ndarray, float]:
     win = np.hanning(frame + 1)[:-1]
     nbin = int(8000.0 * frame / sr) + 1
     mags = np.empty((n, min(nbin, frame // 2 + 1)))
-    for i in range(0, n, 512):  # bounded chunks keep the frame matrix small
-        idx = np.arange(i, min(n, i + 512))[:, None] * hop + np.arange(frame)[None, :]
-        spec = np.abs(np.fft.rfft(x[idx] * win, axis=1))[:, :mags.shape[1]]
-        mags[i:i + idx.shape[0]] = np.log1p(100.0 * spec / (win.sum() / 2))
+    frames = np.lib.stride_tricks.sliding_window_view(x, frame)[::hop]
+    for i in range(0, n, 512):  # bounded chunks keep the windowed copy small
+        spec = np.abs(np.fft.rfft(frames[i:i + 512] * win, axis=1))[:, :mags.shape[1]]
+        mags[i:i + spec.shape[0]] = np.log1p(100.0 * spec / (win.sum() / 2))
     flux = np.concatenate([[0.0], np.maximum(np.diff(mags, axis=0), 0.0).sum(axis=1)])
     w = max(1, int(round(1.0 / (hop / sr))))
     kernel = np.ones(w) / w

@@ -29,6 +29,7 @@ where corob's first spectral-flux detector (``benchmarks/spectral_flux_v0.py``) 
 
 from __future__ import annotations
 
+import collections
 import math
 from typing import Protocol, runtime_checkable
 
@@ -131,13 +132,12 @@ class OnsetDetector:
         o.set_delay(self._delay)
         self._onset = o
         self._pending = np.zeros(0, dtype=np.float32)
-        self._recent = np.zeros(2 * self.frame, dtype=np.float32)  # the last samples, for the gate
+        self._peaks = collections.deque([0.0] * (2 * self.frame // self.hop), maxlen=2 * self.frame // self.hop)  # of the last hops, for the gate
         # aubio treats its first frames apart (an onset at 0 whenever they are not silent, then
         # none for min_interval_s): a pre-roll of silence takes it past them, so the stream's
         # first samples are peak-picked like any others (an onset in them counts).
         n_pre = self._delay + self.frame + int(math.ceil(self.min_interval_s * self.sample_rate))
         self._pre = self.hop * int(math.ceil(n_pre / self.hop))
-        self._n = -self._pre  # stream samples handed to aubio (negative: the pre-roll)
         self.process(np.zeros(self._pre))
 
     def process(self, block) -> list[float]:
@@ -152,19 +152,18 @@ class OnsetDetector:
             raise UserError("block contains NaN or infinite samples")
         data = np.concatenate([self._pending, x.astype(np.float32)])
         h, sr = self.hop, self.sample_rate
+        m = data.size // h
+        hops = data[:m * h].reshape(m, h)
+        peaks = np.abs(hops).max(axis=1) if m else np.zeros(0)
+        hops = hops + np.float32(1e-6)  # aubio's gate never fires on a floor far below any sound (-120 dBFS)
         out = []
-        i = 0
-        # aubio's gate never fires on a constant floor far below any sound (-120 dBFS).
-        while i + h <= data.size:
-            hop = data[i:i + h]
-            self._recent = np.concatenate([self._recent[h:], hop])
-            if self._onset(hop + np.float32(1e-6))[0]:
+        for k in range(m):
+            self._peaks.append(float(peaks[k]))
+            if self._onset(hops[k])[0]:
                 t = (self._onset.get_last() - self._pre) / sr
-                if np.abs(self._recent).max() >= self._gate:
+                if max(self._peaks) >= self._gate:
                     out.append(max(0.0, t))  # a sound from the first sample: aubio's peak can fall a hop early
-            i += h
-            self._n += h
-        self._pending = data[i:]
+        self._pending = data[m * h:]
         return out
 
     def flush(self, duration_s: float) -> list[float]:
