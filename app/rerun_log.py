@@ -97,6 +97,11 @@ class RerunLogger:
             self.rec.spawn()
         if self.rrd is not None:
             self._tmp = _temporary(self.rrd)
+            # A logger never closed (a failure or Ctrl-C before the session's own cleanup) leaves no
+            # half-written temporary behind: it goes when the logger does, or at exit.
+            import weakref
+
+            self._orphan = weakref.finalize(self, _remove, self._tmp)
             if spawn:
                 # Tee to the file too: a second sink on the same stream.
                 self.rec.set_sinks(rr.GrpcSink(), rr.FileSink(str(self._tmp)))
@@ -208,12 +213,16 @@ class RerunLogger:
         except Exception:  # pragma: no cover - best effort on an already closed sink
             pass
         tmp, self._tmp = self._tmp, None
+        if getattr(self, "_orphan", None) is not None:
+            self._orphan.detach()
         if tmp is not None and tmp.exists():
             os.replace(tmp, self.rrd)
 
     def discard(self) -> None:
         """Close without keeping anything: the temporary file goes, ``rrd`` is untouched."""
         tmp, self._tmp = self._tmp, None
+        if getattr(self, "_orphan", None) is not None:
+            self._orphan.detach()
         try:
             self.rec.disconnect()
         except Exception:  # pragma: no cover - best effort
@@ -237,6 +246,13 @@ def check_rrd(rrd):
     if not os.access(p.parent, os.W_OK):
         raise UserError(f"--rrd {str(rrd)!r}: the folder {str(p.parent)!r} is not writable")
     return p
+
+
+def _remove(path) -> None:
+    try:
+        path.unlink()
+    except OSError:
+        pass
 
 
 def _temporary(path):
