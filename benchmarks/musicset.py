@@ -48,8 +48,13 @@ def missing() -> str | None:
         return "fluidsynth is not installed (apt install fluidsynth)"
     if not SOUNDFONT.exists():
         return f"no GM soundfont at {SOUNDFONT} (apt install fluid-soundfont-gm)"
-    if not (DRUMKITS / "ColomboAcousticDrumkit").is_dir():
-        return f"no Hydrogen drum kits under {DRUMKITS} (apt install hydrogen-drumkits)"
+    needed = [DRUMKITS / "ColomboAcousticDrumkit" / f for f in _COLOMBO] \
+        + [DRUMKITS / kit / f for _, kit, *files, _ in KITS for f in files] \
+        + [DRUMKITS / "circAfrique v4" / f"Djembe1 {n}.wav" for n in ("Bass", "Tone", "Slap")]
+    absent = [str(p) for p in needed if not p.exists()]
+    if absent:
+        return f"Hydrogen drum-kit samples missing ({absent[0]}{' and more' if len(absent) > 1 else ''}; " \
+               f"apt install hydrogen-drumkits)"
     try:
         import mido  # noqa: F401
     except ImportError:
@@ -220,9 +225,10 @@ def _sample(path):
     return x, attack
 
 
-def _hydrogen(path_wav, bpm=110.0, bars=6, kit="ColomboAcousticDrumkit",
-              sounds=("bassdrum-4mics-br-stereo-normal3.flac", "snare-opaque-normal-mic-normal_shot2.flac",
-                      "hihat-closed-1.flac")):
+_COLOMBO = ("bassdrum-4mics-br-stereo-normal3.flac", "snare-opaque-normal-mic-normal_shot2.flac", "hihat-closed-1.flac")
+
+
+def _hydrogen(path_wav, bpm=110.0, bars=6, kit="ColomboAcousticDrumkit", sounds=_COLOMBO):
     """A rock pattern from a Hydrogen kit's samples (kick, snare, a hat or ride on eighths)."""
     kick, snare, hat = (_sample(DRUMKITS / kit / f) for f in sounds)
     q = 60.0 / bpm
