@@ -511,6 +511,15 @@ class Parser(argparse.ArgumentParser):
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {single_line(message)} (see {self.prog} --help)\n")
 
+    def parse_known_args(self, args=None, namespace=None):
+        ns, rest = super().parse_known_args(args, namespace)
+        # Python 3.11's argparse drops a value of "--" (``--workers=--``) and stores [] without calling
+        # the option's type: refuse it here like any other bad value.
+        for a in self._actions:
+            if a.option_strings and a.nargs is None and getattr(ns, a.dest, None) == []:
+                self.error(f"argument {'/'.join(a.option_strings)}: expected a value, got '--'")
+        return ns, rest
+
 
 def single_line(text) -> str:
     """``text`` with line breaks and other control characters escaped: a message quoting a user's value

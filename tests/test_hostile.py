@@ -99,6 +99,13 @@ def test_a_bad_number_is_one_line_naming_option_value_and_what_is_valid(capsys, 
     assert "non-negative integer" not in line and "leg_rad" not in line  # no internal words
 
 
+@pytest.mark.parametrize("argv", [["evolve", "resume", "RUN", "--workers=--"], ["cpg-props", GENOMES, "--burn-in=--"],
+                                  ["play", "--body=--"]])
+def test_a_value_of_double_dash_is_refused(capsys, argv):
+    # Found by the Hypothesis suite: Python 3.11's argparse stores [] for it without calling the type.
+    refused(capsys, *argv, says=("expected a value, got '--'",))
+
+
 def test_workers_beyond_the_cores_are_refused_unless_asked(capsys, tmp_path):
     from corob.checks import available_cores
 
