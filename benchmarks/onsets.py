@@ -26,8 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+for _p in (Path(__file__).resolve().parent, Path(__file__).resolve().parents[1]):  # run as a script
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
 
 import musicset  # noqa: E402
 from spectral_flux_v0 import detect_onsets_v0  # noqa: E402
