@@ -106,14 +106,24 @@ def _write(frames, out: Path, fps: float, shown: Path) -> None:
 
 
 def record_video(genome, body: Body, schedule: Schedule, out, *, seed: int = 111, filter=None, stimulus=None,
-                 fps: int = 20, width: int = 640, height: int = 480, filter_seed=None, adaptive=None):
+                 fps: int = 20, width: int = 640, height: int = 480, filter_seed=None, adaptive=None,
+                 overlay: bool = True, sound: bool = True):
     """Run a rollout, render it from the tracking camera at ``fps``, write ``out``; returns (path, rollout).
 
     ``adaptive``: a preset's adaptive time scale (:mod:`corob.adaptive`), as it is played.
+    ``overlay``: what a person needs to see the rhythm, as in the app's window: a lamp above
+    the robot lit for :data:`BEAT_LIT_S` after each impulse, a flash under each foot as it
+    lands (in the leg's colour), and a strip under the 3D view with the last seconds of the
+    impulses and the filtered input I_f, the four leg neurons u_A and the wavelet sync score.
+    ``sound``: an MP4 gets an audio track of :mod:`corob.sonify` (a click at each impulse, a
+    knock at each footstep, one pitch per leg), sample-accurate to the simulated time; picture
+    and sound share one clock (the video's first frame is the run's start).
 
-    Video frames go to the encoder as they are rendered (memory does not grow with the duration);
-    a PNG strip keeps only its 8 evenly spaced frames.  The file is written under a temporary
-    name beside ``out`` and moved into place when complete.
+    The run is simulated twice, bit-identically: once to know the whole trace (the strip, the
+    footsteps, the sound), once to render it.  Video frames go to the encoder as they are
+    rendered (memory does not grow with the duration); a PNG strip keeps only its 8 evenly
+    spaced frames.  The file is written under a temporary name beside ``out`` and moved into
+    place when complete.
     """
     from corob import checks
 
@@ -128,10 +138,13 @@ def record_video(genome, body: Body, schedule: Schedule, out, *, seed: int = 111
                          f"{', '.join(map(str, divisors))}, got {fps}")
     if schedule.frames < 1:
         raise UserError(f"the schedule must hold at least one decision, got {schedule.frames}")
-    n_total = schedule.frames * body.substeps // per_frame  # frames the observer will see at most
+    kw = dict(seed=seed, filter=filter, stimulus=stimulus, filter_seed=filter_seed, adaptive=adaptive)
+    track = _Track.of(genome, body, schedule, **kw) if (overlay or sound) else None
+    n_total = schedule.frames * body.substeps // per_frame + 1  # frames the video will hold at most
     png = out.suffix.lower() == ".png"
     keep = set(np.linspace(0, max(n_total - 1, 0), min(8, max(n_total, 1))).round().astype(int).tolist())
-    renderer, render = make_renderer(body, width, height)
+    renderer, _ = make_renderer(body, width, height)
+    painter = _Painter(body, renderer, track if overlay else None, width, height)
     tmp = _temporary(out)
     try:
         if png:
@@ -139,16 +152,16 @@ def record_video(genome, body: Body, schedule: Schedule, out, *, seed: int = 111
             count = [0]
 
             def observe(b, j):
-                if count[0] in keep:
-                    kept.append(render())
                 count[0] += 1
+                if count[0] in keep or (count[0] == 1 and 0 in keep):
+                    kept.append(painter.frame(count[0] * per_frame * b.timestep_s))
 
-            r = rollout(genome, body, schedule, seed=seed, filter=filter, stimulus=stimulus,
-                        filter_seed=filter_seed, observer=observe, observe_every=per_frame, adaptive=adaptive)
+            r = rollout(genome, body, schedule, observer=observe, observe_every=per_frame, **kw)
             _write(kept, tmp, fps, out)
         else:
-            r = _record_streaming(genome, body, schedule, tmp, out, render, fps, per_frame, seed=seed,
-                                  filter=filter, stimulus=stimulus, filter_seed=filter_seed, adaptive=adaptive)
+            r = _record_streaming(genome, body, schedule, tmp, out, painter, fps, per_frame, **kw)
+            if sound and track is not None and out.suffix.lower() == ".mp4":
+                _mux_sound(tmp, track, r.frames * units.DECISION_S + 1.0 / fps)
         os.replace(tmp, out)
     finally:
         renderer.close()
@@ -157,8 +170,12 @@ def record_video(genome, body: Body, schedule: Schedule, out, *, seed: int = 111
     return out, r
 
 
-def _record_streaming(genome, body, schedule, tmp: Path, out: Path, render, fps, per_frame, **kw):
-    """The rollout with each rendered frame appended to the open video writer at once."""
+def _record_streaming(genome, body, schedule, tmp: Path, out: Path, painter, fps, per_frame, **kw):
+    """The rollout with each rendered frame appended to the open video writer at once.
+
+    The frame rendered after physics step ``(k + 1) per_frame`` shows time ``(k + 1) / fps``; the
+    first one is written twice, so frame k of the video is the run at ``k / fps`` (picture and
+    sound on one clock)."""
     try:
         import imageio.v2 as imageio
     except ImportError:
@@ -170,6 +187,193 @@ def _record_streaming(genome, body, schedule, tmp: Path, out: Path, render, fps,
         w = imageio.get_writer(tmp, **kwargs)
     except Exception as e:  # a missing ffmpeg backend surfaces here
         raise SetupError(f"cannot write {out}: {e}. MP4 needs imageio-ffmpeg: pip install 'corob[render]'") from e
+    count = [0]
+
+    def observe(b, j):
+        count[0] += 1
+        frame = painter.frame(count[0] * per_frame * b.timestep_s)
+        if count[0] == 1:
+            w.append_data(frame)
+        w.append_data(frame)
+
     with w:
-        return rollout(genome, body, schedule, observer=lambda b, j: w.append_data(render()),
-                       observe_every=per_frame, **kw)
+        return rollout(genome, body, schedule, observer=observe, observe_every=per_frame, **kw)
+
+
+#: How long the beat lamp stays lit after an impulse, a foot's flash after it lands (s): as the window's.
+BEAT_LIT_S = 0.12
+FLASH_S = 0.2
+#: Leg colours, CPG order LH, RH, LF, RF (the window's).
+LEG_RGB = ((242, 89, 64), (64, 166, 242), (250, 199, 51), (115, 217, 102))
+#: Seconds of history the strip shows.
+STRIP_S = 4.0
+
+
+class _Track:
+    """What the strip and the sound need, from one run of the loop: per CPG step the impulses,
+    I_f, u_A of each leg and the wavelet sync; the beat times; the footsteps ``(t_s, leg)``."""
+
+    @classmethod
+    def of(cls, genome, body, schedule, **kw) -> "_Track":
+        from corob import analysis
+        from corob.body import Footsteps
+        from corob.stimulus import lowpass
+
+        feet = Footsteps(body.timestep_s)
+        steps: list = []
+        state = {"n": 0, "first": True}
+
+        def observe(b, j):
+            if state["first"]:
+                feet.reset(b.foot_contacts())
+                state["first"] = False
+            c = b.foot_contacts()
+            k, leg = feet.update(c[None, :])
+            # read after a physics step, the contacts are those of the state it started from
+            steps.extend((state["n"] * b.timestep_s, int(g)) for g in leg)
+            state["n"] += 1
+
+        r = rollout(genome, body, schedule, observer=observe, observe_every=1, **kw)
+        t = cls()
+        n = r.u.shape[0]
+        t.t_steps = units.STEP_S * np.arange(1, n + 1)
+        stim = kw.get("stimulus")
+        t.stim = np.zeros(n) if stim is None else np.asarray(stim, dtype=float)[:n]
+        t.beats = t.t_steps[t.stim > 0] - units.STEP_S  # an impulse at step k sounds at the step's start
+        flt = kw.get("filter")
+        t.lowpass = np.zeros(n)
+        if flt is not None and stim is not None:
+            from corob.cpg import CPG
+
+            rate = CPG(genome, flt).filter.params.rate
+            lp = lowpass(t.stim, rate)
+            t.lowpass = lp / max(1.0, float(lp.max()))
+        t.u_a = r.u[:, :, 0]
+        t.sync = np.zeros(n)
+        if t.beats.size >= 3:
+            period = float(np.median(np.diff(t.beats)))
+            t.sync[1:] = analysis.wavelet_sync(r.u, period, normalise=True)
+        t.footsteps = steps
+        return t
+
+
+class _Painter:
+    """One picture of the run at a time: the 3D view with the lamp and the flashes, and the strip."""
+
+    def __init__(self, body, renderer, track, width: int, height: int):
+        self.body, self.renderer, self.track = body, renderer, track
+        self.width, self.height = width, height
+        self.strip_h = 0 if track is None else max(48, (height // 3) // 8 * 8)
+
+    def frame(self, t_s: float) -> np.ndarray:
+        import mujoco
+
+        r = self.renderer
+        r.update_scene(self.body.data, camera="track")
+        if self.track is not None:
+            self._markers(r.scene, t_s)
+        img = r.render()
+        if self.track is None:
+            return img
+        return np.concatenate([img, self._strip(t_s)], axis=0)
+
+    def _markers(self, scn, t_s: float) -> None:
+        import mujoco
+
+        tr = self.track
+        d = self.body.data
+        mat = np.eye(3).ravel()
+
+        def add(kind, size, pos, rgba):
+            if scn.ngeom >= scn.maxgeom:
+                return
+            g = scn.geoms[scn.ngeom]
+            mujoco.mjv_initGeom(g, kind, np.asarray(size, float), np.asarray(pos, float), mat,
+                                np.asarray(rgba, np.float32))
+            g.emission = 0.9 if rgba[3] > 0.5 else 0.0
+            scn.ngeom += 1
+
+        hn = self.body.morphology.height_norm_m
+        lit = bool(np.any((tr.beats <= t_s + 1e-9) & (tr.beats > t_s - BEAT_LIT_S)))
+        base = d.xpos[self.body.base_body_id]
+        add(mujoco.mjtGeom.mjGEOM_SPHERE, (0.03 * hn / 0.279 + 0.008, 0, 0), base + np.array([0, 0, 0.9 * hn]),
+            (1.0, 0.92, 0.1, 1.0) if lit else (0.35, 0.35, 0.35, 0.35))
+        feet = d.geom_xpos[self.body.foot_geom_ids]
+        for t, leg in tr.footsteps:
+            if t_s - FLASH_S < t <= t_s + 1e-9:
+                fade = max(0.0, 1.0 - (t_s - t) / FLASH_S)
+                p = feet[leg].copy()
+                p[2] = 0.003
+                rgb = np.array(LEG_RGB[leg]) / 255.0
+                add(mujoco.mjtGeom.mjGEOM_CYLINDER, (0.03 + 0.03 * (1 - fade), 0.002, 0), p,
+                    (*rgb, 0.3 + 0.7 * fade))
+
+    def _strip(self, t_s: float) -> np.ndarray:
+        from PIL import Image, ImageDraw
+
+        tr = self.track
+        w, h = self.width, self.strip_h
+        im = Image.new("RGB", (w, h), (14, 14, 22))
+        dr = ImageDraw.Draw(im)
+        sel = (tr.t_steps > t_s - STRIP_S) & (tr.t_steps <= t_s + 1e-9)
+        ts = tr.t_steps[sel]
+        x = (w - 1) * (1.0 - (t_s - ts) / STRIP_S)
+        row = h / 3.0
+        label_w = 0
+
+        def line(values, top, lo, hi, colour):
+            if ts.size < 2:
+                return
+            y = top + row - 3 - (np.clip(values, lo, hi) - lo) / (hi - lo) * (row - 6)
+            dr.line(list(zip(x.tolist(), y.tolist())), fill=colour, width=1)
+
+        for k in range(3):
+            dr.line([(0, k * row), (w, k * row)], fill=(45, 45, 60))
+        # impulses: a tick per beat, I_f under it
+        for xb in x[tr.stim[sel] > 0]:
+            dr.line([(xb, 2), (xb, row - 2)], fill=(255, 235, 25), width=2)
+        line(tr.lowpass[sel], 0, 0.0, 1.0, (220, 220, 220))
+        for leg in range(4):
+            line(tr.u_a[sel, leg], row, -3.0, 2.0, LEG_RGB[leg])
+        line(tr.sync[sel], 2 * row, 0.0, 1.05, (100, 230, 255))
+        font = _font(max(9, int(row * 0.28)))
+        for k, text in enumerate(("beats: impulses, I_f", "leg neurons u_A  LH RH LF RF", "wavelet sync")):
+            dr.text((4 + label_w, k * row + 2), text, fill=(235, 235, 235), font=font)
+        dr.text((w - 4, 2), f"{t_s:.1f} s", fill=(235, 235, 235), font=font, anchor="ra")
+        return np.asarray(im)
+
+
+def _font(size: int):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1: one size only
+        return ImageFont.load_default()
+
+
+def _mux_sound(video: Path, track: "_Track", duration_s: float) -> None:
+    """Put the run's sound (clicks at the impulses, footsteps) into ``video`` as its AAC audio track."""
+    import subprocess
+
+    from corob.sonify import BEAT, mix, write_wav
+
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        raise SetupError("an MP4's sound needs imageio-ffmpeg: pip install 'corob[render]'") from None
+    events = [(float(b), BEAT) for b in track.beats] + list(track.footsteps)
+    wav = video.with_name(video.stem + "-sound.wav")
+    muxed = video.with_name(video.stem + "-muxed.mp4")
+    try:
+        write_wav(wav, mix(events, duration_s))
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-i", str(video), "-i", str(wav),
+               "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac", "-b:a", "160k", str(muxed)]
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        if p.returncode != 0:
+            raise SetupError(f"cannot add the sound to {video.name}: {p.stderr.strip()[-300:]}")
+        os.replace(muxed, video)
+    finally:
+        for f in (wav, muxed):
+            if f.exists():
+                f.unlink()

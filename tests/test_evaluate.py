@@ -240,7 +240,7 @@ def test_cli_render_writes_a_video_and_a_contact_sheet(tmp_path):
         assert p.returncode == 0, p.stderr
         assert out.exists() and out.stat().st_size > 1000
     sheet = iio.imread(tmp_path / "gait.png")
-    assert sheet.shape[0] == 2 * 120 and sheet.shape[1] == 4 * 160
+    assert sheet.shape[0] == 2 * (120 + 48) and sheet.shape[1] == 4 * 160  # each tile: the view and its strip
 
 
 def test_the_leg_swing_tells_entrainment_from_silencing(short, normal):
