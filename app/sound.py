@@ -50,7 +50,9 @@ class SoundOut:
         #: per played event: speaker time minus event time (s); delay_s when on time
         self.lags_s: list[float] = []
         self._lock = threading.Lock()
-        self._pending: list[tuple[float, int]] = []
+        self._pending: list[tuple[float, int, float]] = []  # (session time, kind, perf_counter when queued)
+        #: per played event: from being queued to the callback that mixed it (s)
+        self.pickups_s: list[float] = []
         self._stream = None
         self._clock = None
         #: how far ahead of the speaker the callback fills its blocks (s), a slowly decaying maximum
@@ -122,7 +124,8 @@ class SoundOut:
 
     def play(self, events) -> None:
         """Queue ``(t_s, kind)`` events (session time); kinds not in :attr:`sounds` are skipped."""
-        keep = [(float(t), int(k)) for t, k in events
+        now = time.perf_counter()
+        keep = [(float(t), int(k), now) for t, k in events
                 if (self.sounds.beats if int(k) == BEAT else self.sounds.steps)]
         if not keep or self._stream is None:
             return
@@ -163,7 +166,8 @@ class SoundOut:
                 with self._lock:
                     i = bisect.bisect_left(self._pending, (t_end - self.delay_s, -2))
                     due, self._pending = self._pending[:i], self._pending[i:]
-                for t, kind in due:
+                picked = time.perf_counter()
+                for t, kind, queued in due:
                     at = t + self.delay_s
                     k = int(round((at - t_block) * sample_rate))
                     if k < 0:
@@ -174,6 +178,7 @@ class SoundOut:
                     self.played += 1
                     if len(self.lags_s) < 100_000:
                         self.lags_s.append(t_block + k / sample_rate - t)
+                        self.pickups_s.append(picked - queued)
             tail[:] = buf[frames:frames + longest]
             outdata[:] = np.clip(buf[:frames], -1.0, 1.0)[:, None]
 

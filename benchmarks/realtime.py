@@ -1,6 +1,6 @@
 """The real-time app's budget: compute per 0.1 s frame, onset-detector latency, tap-to-impulse latency.
 
-    .venv/bin/python benchmarks/realtime.py [--seconds 20] [--preset NAME]
+    .venv/bin/python benchmarks/realtime.py [--seconds 20] [--preset NAME] [--no-window]
 
 * compute per frame: a real-time session (wall-clock paced, as in the window, without the
   window) with the built-in metronome and Rerun logging to a file; the median and 99th
@@ -10,7 +10,12 @@
   onset) at its default settings;
 * tap-to-impulse inside the process: a tap stamped at the key event, until the decision that
   places it at its CPG step starts computing (bounded below by the one-decision lag that
-  lets every onset land on its own step, see ``app.session``).
+  lets every onset land on its own step, see ``app.session``);
+* the window with its figures and the sound on (``corob play`` as a person gets it; under
+  Xvfb when there is no display): compute per frame, the pictures the window syncs per
+  second and its overlay (texts and figures) updates per second, and the sound's timing:
+  from a footstep's touchdown to the speaker (by design the window's delay), and from the
+  moment the session knows a footstep to the output callback that mixes it.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from corob.robot import Robot
 
 from app.keyboard import TapSource
 from app.metronome import Metronome, parse_metronome
-from app.onsets import SpectralFluxDetector
+from app.onsets import OnsetDetector
 from app.rerun_log import RerunLogger
 from app.session import Session
 
@@ -38,6 +43,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--preset", default=None)
+    ap.add_argument("--no-window", action="store_true", help="skip the window and sound part")
     args = ap.parse_args()
     p = presets.load(args.preset or presets.default_name())
     body = Body(p.body)
@@ -59,7 +65,7 @@ def main():
           f" max {ft.max():.2f} ms")
 
     # 2. Detector latency.
-    det = SpectralFluxDetector(48000)
+    det = OnsetDetector(48000)
     print(f"  onset detector algorithmic latency: {det.latency_s * 1000:.1f} ms at 48 kHz (defaults)")
 
     # 3. Tap to impulse: taps on a thread at random times, measured until their decision starts.
@@ -97,6 +103,57 @@ def main():
     lat = np.array(lat)
     print(f"  tap to impulse (in process): median {np.median(lat):.1f} ms, max {lat.max():.1f} ms over {lat.size} taps"
           f" (the impulse lands on the tap's own CPG step; late taps: {s.queue.late})")
+    if not args.no_window:
+        window_and_sound(p, args.seconds)
+
+
+def window_and_sound(p, seconds: float) -> None:
+    """4. ``corob play``'s window (figures on) and sound, paced, with the metronome."""
+    import shutil
+    import subprocess
+
+    xvfb = None
+    if not os.environ.get("DISPLAY"):
+        if shutil.which("Xvfb") is None:
+            print("  window: skipped (no display and no Xvfb)")
+            return
+        xvfb = subprocess.Popen(["Xvfb", ":77", "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        os.environ["DISPLAY"] = ":77"
+        import atexit
+
+        atexit.register(xvfb.terminate)  # after GLFW's own exit handler (registered later, run first)
+        time.sleep(1.0)
+    os.environ["MUJOCO_GL"] = "glfw"
+    from corob.sonify import SoundSet
+
+    from app.sound import SoundOut
+    from app.viewer import Viewer
+
+    body = Body(p.body)
+    viewer = Viewer(body, title_lines=[f"benchmark: {p.name}"])
+    try:
+        speaker = SoundOut(SoundSet.BOTH)
+        bpm = 60.0 / (1.25 * p.t0_s)
+        src = Metronome(parse_metronome(f"metronome:{bpm:.2f}"), seed=0)
+        s = Session(Robot(p.cpg, body, p.filter), src, sinks=[viewer], realtime=True, duration_s=seconds,
+                    sound=speaker, beat_sound=True)
+        t = time.perf_counter()
+        s.run()
+        wall = time.perf_counter() - t
+    finally:
+        viewer.close()
+    ct = np.array(s.compute_times) * 1000
+    print(f"  window + figures + sound ({'Xvfb, software GL' if xvfb else 'display ' + os.environ['DISPLAY']}):")
+    print(f"    compute per 0.1 s frame: median {np.median(ct):.2f} ms, 99th percentile {np.percentile(ct, 99):.2f} ms"
+          f" (target: 99th < 5 ms)")
+    print(f"    window: {viewer.display_hz:.0f} pictures synced per s, {viewer.overlays / wall:.1f} overlay updates"
+          f" (texts, figures) per s; the robot shown {s.display_delay_s * 1000:.0f} ms behind the session clock")
+    print(f"    sound: {speaker.summary()}")
+    if speaker.pickups_s:
+        pk = np.array(speaker.pickups_s) * 1000
+        print(f"    a footstep known to the session -> mixed by the output callback: median {np.median(pk):.1f} ms,"
+              f" 99th percentile {np.percentile(pk, 99):.1f} ms")
 
 
 if __name__ == "__main__":
