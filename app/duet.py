@@ -76,6 +76,11 @@ def add_parser(sub) -> None:
     p.add_argument("--refractory-ms", type=REFRACTORY_MS, default=200.0,
                    help="a robot hears at most one footstep per this many ms (default 200): in a group, the others' "
                         "steps out of step with each other do not pile up into a faster beat")
+    p.add_argument("--couple-at", type=checks.TIME_S, default=0.0, metavar="S",
+                   help="the robots hear each other only from this time on (s): first out of step, then together")
+    p.add_argument("--video", default=None, metavar="FILE",
+                   help="film the run instead (headless, an .mp4 with the footsteps' sound; needs MUJOCO_GL=egl "
+                        "or osmesa on a machine without a display)")
     p.add_argument("--deaf", default=None, metavar="ROBOTS",
                    help="robots that hear no other robot (letters, e.g. A): a leader the others follow")
     p.add_argument("--adaptive", default="auto", metavar="WHICH",
@@ -174,6 +179,7 @@ class DuetSession:
                 self.ensemble.reset(self.seeds, i_dc=c.i_dc, theta_c=c.theta_c)
         else:
             self.ensemble.reset(self.seeds, i_dc=c.i_dc, theta_c=c.theta_c)
+        self.scene.reset_drift()
         self._u = []
 
     def run(self) -> "DuetSession":
@@ -419,6 +425,29 @@ def reference_periods(presets_, adaptive, coupling, seeds, duration_s, i_dc, the
     return [duet.gait_period_s(r.u[i, half:], t0_s=half * units.STEP_S) for i in range(len(robots))], r
 
 
+def _film(args, chosen, coupling, adaptive) -> int:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from corob import duet_video
+
+    if args.input != "none":
+        raise DuetError("--video films the robots alone; drop --input")
+    duration = args.duration if args.duration is not None else 30.0
+    if args.couple_at >= duration:
+        raise DuetError(f"--couple-at {args.couple_at:g} must be before the end of the film (--duration {duration:g})")
+    print(f"corob duet: filming {duration:g} s into {args.video} (coupled from {args.couple_at:g} s)", file=sys.stderr)
+    out, summary = duet_video.record_duet(chosen, args.video, seconds=duration, couple_at_s=args.couple_at,
+                                          coupling=coupling, adaptive=adaptive, seeds=_seeds(args.seed, len(chosen)),
+                                          i_dc=args.i_dc)
+    print(f"corob duet: wrote {out}: before coupling n:m {summary['nm_before'] or '-'} index "
+          f"{summary['nm_index_before']:.2f}; coupled, second half n:m {summary['nm_after']} index "
+          f"{summary['nm_index_after']:.2f}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
 def run(args) -> int:
     from corob import duet
     from corob.sonify import SoundSet, parse_sound_set
@@ -439,7 +468,7 @@ def run(args) -> int:
     except ValueError as e:
         raise DuetError(str(e)) from None
     wav = _check_wav(args.wav)
-    rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn and not args.json else None)
+    rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn and not args.json and args.video is None else None)
     if rrd is not None:
         from .rerun_log import check_rrd
 
@@ -452,8 +481,10 @@ def run(args) -> int:
     text = args.input
     if text != "none" and not realtime and (text == "keyboard" or text.startswith("mic")):
         raise DuetError(f"--input {text} needs real time: a window, or --headless --realtime")
+    if args.video is not None:
+        return _film(args, chosen, coupling, adaptive)
     robots, adapting = duet.ensemble_robots(chosen, adaptive, coupling)
-    ens = duet.Ensemble(robots, coupling, record_steps=not headless)
+    ens = duet.Ensemble(robots, coupling, record_steps=not headless, couple_from_s=args.couple_at)
     scene = duet.Scene([r.body for r in robots])
     names = [p.name for p in chosen]
     source = None
@@ -503,6 +534,10 @@ def run(args) -> int:
             if logger is not None:
                 logger.discard()
             raise
+        with viewer.handle.lock():
+            # From in front, a little to the side: the robots side by side rather than one behind the other.
+            viewer.handle.cam.azimuth = 200.0
+            viewer.handle.cam.distance = 2.2 + 0.5 * n
         session.sinks.append(viewer)
         session.lock = viewer.lock
         session.stop_when = lambda: not viewer.running

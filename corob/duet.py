@@ -238,8 +238,14 @@ class Ensemble:
     then :meth:`frame` per decision.
     """
 
-    def __init__(self, robots, coupling: Coupling = Coupling(), *, record_steps: bool = False, time_scales=None):
+    def __init__(self, robots, coupling: Coupling = Coupling(), *, record_steps: bool = False, time_scales=None,
+                 couple_from_s: float = 0.0):
         self.robots = list(robots)
+        # The robots are deaf to each other before this session time (then hear as ``coupling`` says):
+        # a film or a lesson shows them out of step first.
+        self.couple_from_s = float(couple_from_s)
+        if not (math.isfinite(self.couple_from_s) and self.couple_from_s >= 0.0):
+            raise UserError(f"couple_from_s must be a time >= 0 s, got {couple_from_s!r}")
         # A fixed CPG time scale c per robot (its period about c x T0, docs/model.md 1.1): one champion
         # at another natural period, for maps over the period ratio.  An adaptive robot retunes its own.
         self.time_scales = None if time_scales is None else [float(c) for c in time_scales]
@@ -310,7 +316,7 @@ class Ensemble:
             upright[i] = robot.numerically_sound()
         c = self.coupling
         later = LATENCY_S + c.delay_s
-        for j_src in range(n):
+        for j_src in range(n if t_frame >= self.couple_from_s - 1e-9 else 0):
             heard_by = np.flatnonzero(self.hears[:, j_src])
             if not heard_by.size:
                 continue
@@ -337,15 +343,15 @@ class DuetRun:
 
 
 def run(robots, duration_s: float, *, coupling: Coupling = Coupling(), seeds=None, i_dc: float = 0.5,
-        theta_c: float = 0.0, external=None, on_frame=None, time_scales=None) -> DuetRun:
+        theta_c: float = 0.0, external=None, on_frame=None, time_scales=None, couple_from_s: float = 0.0) -> DuetRun:
     """Run an :class:`Ensemble` headless for ``duration_s`` s and keep everything measured.
 
     ``seeds``: one per robot (default 111, 112, ...); ``external``: None or a callable
     ``frame -> (12,) impulses`` every robot hears; ``on_frame(EnsembleFrame)`` after each decision;
-    ``time_scales``: see :class:`Ensemble`.
+    ``time_scales``, ``couple_from_s``: see :class:`Ensemble`.
     """
     robots = list(robots)
-    ens = Ensemble(robots, coupling, time_scales=time_scales)
+    ens = Ensemble(robots, coupling, time_scales=time_scales, couple_from_s=couple_from_s)
     ens.reset(seeds if seeds is not None else [111 + i for i in range(len(robots))], i_dc=i_dc, theta_c=theta_c)
     frames = int(round(duration_s / units.DECISION_S))
     if frames < 1:
@@ -541,13 +547,19 @@ class Scene:
 
     ``Scene(bodies, spacing_m=0.6)``: robot i is the ``r{i}/`` copy of body i's MJCF, shifted
     ``spacing_m`` to the left per index (y, centred on 0); a massless free ``centre`` body,
-    placed at the mean of the bases, is what a camera tracks.  :meth:`qpos` maps each robot's
+    placed at the mean of the bases, is what a camera tracks.
+
+    Lanes (``follow_s``, s; None: off): robots walk at different speeds and headings, and within
+    seconds one camera can no longer hold both.  So the picture is a treadmill: each robot is
+    shown at its own position minus a drift that follows it with this time constant (updated per
+    physics step by :meth:`qpos_steps`), which brings it slowly back to its lane while every step,
+    stride and turn within a few seconds is shown as simulated.  The physics never sees this.  :meth:`qpos` maps each robot's
     own qpos into the scene's.  Looks like a :class:`~corob.body.Body` where a window needs it
     (``model``, ``data``, ``timestep_s``, ``base_body_id`` = the centre, ``morphology``,
     ``foot_geom_ids`` (4 n,) robot-major, ``substeps``).
     """
 
-    def __init__(self, bodies, spacing_m: float = 0.6):
+    def __init__(self, bodies, spacing_m: float = 0.6, follow_s: float | None = 3.0):
         import mujoco
 
         bodies = list(bodies)
@@ -571,7 +583,8 @@ class Scene:
         centre.add_freejoint(name="centre")
         centre.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.001, 0, 0], contype=0, conaffinity=0,
                         group=3, mass=1e-6, rgba=[0, 0, 0, 0])
-        cam = np.array([0.9, -1.3 - 0.35 * self.n, 0.4])
+        # From in front and a little to the right, so the robots stand side by side in the picture.
+        cam = np.array([1.3 + 0.3 * self.n, -0.7, 0.6])
         centre.add_camera(name="track", mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM, pos=cam,
                           xyaxes=[float(v) for v in _look_at_xyaxes(-cam).split()])
         for i, b in enumerate(bodies):
@@ -600,15 +613,24 @@ class Scene:
         self.base_body_id = m.body("centre").id
         self.robot_base_ids = np.array([m.body(f"r{i}/base").id for i in range(self.n)])
         self.foot_geom_ids = np.array([m.geom(f"r{i}/{limb}_foot").id for i in range(self.n) for limb in LIMBS])
+        self.follow_s = follow_s
+        self.reset_drift()
         self.data.qpos[:] = self.model.qpos0
         self.set([b.data.qpos for b in bodies])
+
+    def reset_drift(self) -> None:
+        """Put every robot back in its lane (after the robots were reset)."""
+        self.drift = np.array([b.data.qpos[b.root_qpos_adr:b.root_qpos_adr + 2] for b in self.bodies], dtype=float)
 
     def qpos(self, robot_qpos) -> np.ndarray:
         """The scene's qpos for each robot's own qpos (a sequence of n arrays (nq_i,))."""
         out = self.model.qpos0.copy()
         for i, q in enumerate(robot_qpos):
             out[self._adr[i]] = q
-            out[self._root[i] + 1] += self.offsets_y[i]
+            r = self._root[i]
+            if self.follow_s is not None:
+                out[r:r + 2] -= self.drift[i]
+            out[r + 1] += self.offsets_y[i]
         c = self._centre
         bases = np.array([out[r:r + 3] for r in self._root])
         out[c:c + 3] = bases.mean(axis=0)
@@ -618,8 +640,15 @@ class Scene:
     def qpos_steps(self, robot_steps) -> np.ndarray:
         """(steps, nq) scene qpos from each robot's (steps, nq_i) qpos after each physics step."""
         steps = min(len(s) for s in robot_steps)
-        return np.stack([self.qpos([s[k] for s in robot_steps]) for k in range(steps)]) if steps else \
-            np.zeros((0, self.model.nq))
+        out = np.zeros((steps, self.model.nq))
+        a = 0.0 if self.follow_s is None else min(1.0, self.timestep_s / self.follow_s)
+        for k in range(steps):
+            if a:
+                for i, srun in enumerate(robot_steps):
+                    r = self.bodies[i].root_qpos_adr
+                    self.drift[i] += a * (srun[k][r:r + 2] - self.drift[i])
+            out[k] = self.qpos([srun[k] for srun in robot_steps])
+        return out
 
     def set(self, robot_qpos) -> None:
         """Put the robots' current poses into :attr:`data` (and run the kinematics)."""

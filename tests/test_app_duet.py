@@ -88,3 +88,63 @@ def test_bad_options_are_one_line_errors(args, words, tmp_path):
     lines = [ln for ln in p.stderr.strip().splitlines() if ln.strip()]
     assert words in lines[-1] and len(lines) <= 3
     assert "Traceback" not in p.stderr
+
+
+@pytest.mark.skipif(__import__("shutil").which("Xvfb") is None, reason="needs Xvfb (apt install xvfb)")
+def test_the_window_shows_both_robots_moving_with_the_duet_numbers(tmp_path):
+    """``corob duet`` in a real window under Xvfb: two robots (two separate clusters of orange legs) in
+    the 3D view, moving, and the live numbers drawn; the run ends cleanly on Ctrl-C."""
+    import os
+    import signal
+    import time
+
+    mss = pytest.importorskip("mss")
+    from scipy import ndimage
+
+    disp = ":93"
+    xvfb = subprocess.Popen(["Xvfb", disp, "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(1.0)
+    env = {**os.environ, "DISPLAY": disp, "MUJOCO_GL": "glfw"}
+    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "duet", "--sound", "off"], env=env, cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    shots = []
+    try:
+        with mss.MSS(display=disp) as sct:
+            def grab():
+                img = sct.grab(sct.monitors[0])
+                return np.frombuffer(img.rgb, np.uint8).reshape(img.size[1], img.size[0], 3).astype(np.int16)
+
+            deadline = time.time() + 60
+            while time.time() < deadline:
+                img = grab()
+                if (img.max(axis=2) > 12).mean() > 0.1 and (img[:150, :150].min(axis=2) > 200).sum() > 80:
+                    break
+                assert proc.poll() is None, proc.communicate()[1]
+                time.sleep(0.2)
+            else:
+                pytest.fail("the window never showed its overlay")
+            for _ in range(6):
+                time.sleep(1.0)
+                shots.append(grab())
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+        xvfb.terminate()
+        xvfb.wait(5)
+    assert proc.returncode == 0, err
+    assert "2 robots" in err
+    ys, xs = np.nonzero(shots[0].max(axis=2) > 12)
+    x0, y0, x1, y1 = xs.min(), ys.min(), xs.max() + 1, ys.max() + 1
+    w, h = x1 - x0, y1 - y0
+    for i, img in enumerate(shots):
+        view = img[y0:y0 + int(0.8 * h), x0:x0 + int(0.7 * w)].copy()
+        view[:int(0.3 * h), :int(0.2 * w)] = 0  # the live numbers
+        r, g, b = view[..., 0], view[..., 1], view[..., 2]
+        legs = ndimage.binary_dilation((r > 170) & (g > 80) & (g < 170) & (b < 90), iterations=6)
+        labels, k = ndimage.label(legs)
+        sizes = np.bincount(labels.ravel())[1:]
+        assert (sizes > 300).sum() >= 2, f"screenshot {i}: {(sizes > 300).sum()} robots in view (clusters {sorted(sizes)[-4:]})"
+        assert (img[y0:y0 + 140, x0:x0 + 140].min(axis=2) > 200).sum() > 80, f"screenshot {i}: no live numbers"
+    moved = [(np.abs(a - b).max(axis=2) > 8).mean() > 0.002 for a, b in zip(shots, shots[1:])]
+    assert sum(moved) >= len(moved) - 1, "the window stood still"

@@ -103,7 +103,7 @@ def test_the_scene_holds_every_robot_where_it_stands(pair):
     ens = duet.Ensemble(robots, record_steps=True)
     ens.reset([1, 2])
     fr = ens.frame(0.5, 0.0)
-    scene = duet.Scene([r.body for r in robots], spacing_m=0.7)
+    scene = duet.Scene([r.body for r in robots], spacing_m=0.7, follow_s=None)
     assert fr.qpos_steps[0].shape == (robots[0].body.substeps, robots[0].body.model.nq)
     scene.set([r.body.data.qpos for r in robots])
     d = scene.data
@@ -117,6 +117,35 @@ def test_the_scene_holds_every_robot_where_it_stands(pair):
     assert abs(scene.offsets_y[0] - scene.offsets_y[1]) == pytest.approx(0.7)
     steps = scene.qpos_steps(fr.qpos_steps)
     assert steps.shape == (robots[0].body.substeps, scene.model.nq)
+
+
+def test_the_scenes_lanes_keep_walking_robots_in_view(pair):
+    """With lanes (the treadmill), each robot is shown near its lane however far it walked; within a
+    second its motion is what was simulated, less a steady glide."""
+    robots, _ = duet.ensemble_robots(pair, "none")
+    ens = duet.Ensemble(robots, record_steps=True)
+    ens.reset([1, 2])
+    scene = duet.Scene([r.body for r in robots], follow_s=2.0)
+    base = [scene.model.jnt_qposadr[scene.model.joint(f"r{i}/root").id] for i in range(2)]
+    real, shown = [], []
+    for _ in range(100):
+        fr = ens.frame(0.5, 0.0)
+        q = scene.qpos_steps(fr.qpos_steps)
+        real.append([fr.qpos_steps[i][-1][:2] for i in range(2)])
+        shown.append([q[-1][b:b + 2] - [0.0, scene.offsets_y[i]] for i, b in enumerate(base)])
+    real, shown = np.array(real), np.array(shown)
+    walked = np.linalg.norm(real[-1] - real[0], axis=1)
+    assert walked.max() > 0.5  # they really walk away
+    assert np.abs(shown).max() < 0.5 * walked.max() + 0.1
+    # Within a second the motion is the simulated one, less a steady glide (the treadmill's band).
+    t = np.arange(10.0)
+
+    def wobble(x):
+        return x - np.polyval(np.polyfit(t, x, 1), t)
+
+    for i in range(2):
+        for ax in range(2):
+            np.testing.assert_allclose(wobble(shown[-10:, i, ax]), wobble(real[-10:, i, ax]), atol=0.01)
 
 
 def test_each_robot_has_its_own_voice():
