@@ -618,6 +618,34 @@ def test_audible_metronome_is_heard_at_its_scheduled_times(mic):
     print(f"metronome: heard - scheduled: max {np.abs(errors).max() * 1000:.2f} ms")
 
 
+def test_the_sessions_sound_is_heard_its_delay_after_each_beat(mic):
+    """app.sound: clicks queued at session times t are heard at t + delay_s, as the window shows them."""
+    from app.sound import SoundOut
+    from corob.sonify import BEAT, SoundSet
+
+    src, t0 = mic
+
+    def trial():
+        out = SoundOut(SoundSet.BEATS, delay_s=0.25)
+        if not (out.start(t0) and out.wait_ready(5.0)):
+            return (None, [], 0.0, out.status), 1
+        now = time.perf_counter() - t0
+        beats = now + 0.1 + 0.2 * np.arange(8)  # queued ahead, as the session queues each decision's
+        out.play([(b, BEAT) for b in beats])
+        got, heard_until = _play_and_listen(src, t0, lambda: None, 2.2)
+        out.stop()
+        return (got, beats + out.delay_s, heard_until, out.status), out.glitches + out.late
+
+    got, heard_at, heard_until, status = _clean_trial(src, trial)
+    assert got is not None, status
+    heard = got[(got > heard_at[0] - 0.1) & (got < heard_until + 0.03)]
+    expect = heard_at[heard_at < heard_until]
+    assert expect.size >= 6
+    errors, misses, extras = match(heard, expect, 0.030)
+    assert (misses, extras) == (0, 0), f"heard {heard}, expected {expect}"
+    print(f"session sound: heard - (queued + delay): max {np.abs(errors).max() * 1000:.2f} ms")
+
+
 def test_audible_file_onsets_match_what_is_heard(mic, wav_track):
     src, t0 = mic
 
