@@ -117,6 +117,11 @@ class SoundOut:
         block = self.BLOCK / self._rate if self._rate else 0.0
         return (self.lead_s or 0.0) + block
 
+    def set_zero(self, t0: float) -> None:
+        """The session clock's zero (a ``time.perf_counter()`` value), once the session starts it."""
+        if self._clock is not None:
+            self._clock.t0 = float(t0)
+
     def shift(self, seconds: float) -> None:
         """The session clock's zero moved later by ``seconds``: so does the speaker's."""
         if self._clock is not None:

@@ -82,13 +82,16 @@ def test_the_wheel_ships_every_file_of_the_presets_and_paper_data_folders():
         assert files and not missed, (folder, missed)
 
 
-def test_the_default_preset_is_upright_keeps_its_gait_and_has_the_best_mean_q():
+def test_the_default_preset_is_upright_keeps_its_gait_and_falls_into_step_at_the_most_tempos():
     default = presets.load(presets.default_name())
     rows = [presets.load(n) for n in presets.available()]
     ok = [p for p in rows if p.filter_scores and min(p.filter_scores["H"]) > 0.75
           and min(p.filter_scores["swing_ratio"]) >= 0.5]
     assert default.name in [p.name for p in ok]
-    assert default.filter_scores["mean_Q"] == max(p.filter_scores["mean_Q"] for p in ok)
+    # Coverage first (the worse of the two ranges), then mean Q (issue 16).
+    best = max(min(presets.tempo_coverage(p)) for p in ok)
+    assert min(presets.tempo_coverage(default)) == best > 0
+    assert presets.default_rank(default) == max(presets.default_rank(p) for p in ok)
     assert default.filter_scores["mean_Q"] >= 0.8
     # Filters that win Q by silencing the gait exist among the paper's (docs/model.md §5's Q cannot tell).
     silencers = [p for p in rows if p.filter_scores and min(p.filter_scores["swing_ratio"]) < 0.5]
@@ -113,7 +116,8 @@ def test_a_preset_never_drifts_from_the_code(name, bodies):
     fs = p.filter_scores
     if fs is None:
         return
-    fr = evaluate_filter(p.cpg, p.filter, b, t0_s=p.t0_s, ratios=fs["ratios"], seed=seed, repeats=1)
+    fr = evaluate_filter(p.cpg, p.filter, b, t0_s=p.t0_s, ratios=fs["ratios"], seed=seed, repeats=1,
+                         adaptive=p.adaptive)  # played as the preset records
     for k in range(len(fs["ratios"])):
         q_runs, h_runs = fs["Q_runs"][k], fs["H_runs"][k]
         # Within the spread of the five recorded runs (one run here, with its own seeds).
@@ -178,6 +182,38 @@ def test_the_readme_links_figure_6_videos_of_the_default_preset():
         assert re.search(rf"\]\({re.escape(rel)}\)", readme), f"README does not link {rel}"
         meta = iio.immeta(root / rel)
         assert meta.get("duration", 0) >= 20  # the 22 s Figure 6 schedule: beats from 8 s to 16 s
+        _has_sound_and_lamp(root / rel)
+
+
+def _has_sound_and_lamp(path):
+    """A Figure 6 video as corob render now makes them: an audio track that clicks only while the
+    beats run (8-16 s), and the beat lamp lit in some frames of that stretch and in none before."""
+    import subprocess
+    import wave
+
+    iio = pytest.importorskip("imageio.v3")
+    ffmpeg = pytest.importorskip("imageio_ffmpeg").get_ffmpeg_exe()
+    wav = path.with_name(f".{path.stem}-check.wav")
+    try:
+        p = subprocess.run([ffmpeg, "-y", "-loglevel", "error", "-i", str(path), "-vn", "-ac", "1", "-ar", "48000",
+                            "-c:a", "pcm_s16le", str(wav)], capture_output=True, text=True)
+        assert p.returncode == 0, f"{path.name} has no audio track: {p.stderr.strip()}"
+        with wave.open(str(wav)) as w:
+            x = np.frombuffer(w.readframes(w.getnframes()), "<i2") / 32767.0
+    finally:
+        wav.unlink(missing_ok=True)
+    from scipy import signal
+
+    hi = np.abs(signal.sosfiltfilt(signal.butter(4, (1800.0, 4000.0), btype="bandpass", fs=48000, output="sos"), x))
+    sec = lambda a, b: hi[int(a * 48000):int(b * 48000)].max()  # noqa: E731
+    assert sec(9, 15) > 0.05 and sec(0, 7.5) < 0.01 and sec(16.5, 21) < 0.01, f"{path.name}: clicks not at the beats"
+    frames = iio.imread(path)
+    fps = len(frames) / 22.0
+    h = frames.shape[1] * 3 // 4 // 2  # the 3D view is the top 3/4; the lamp floats in its upper half
+    sky = frames[:, :h].astype(int)
+    lamp = ((sky[..., 0] > 220) & (sky[..., 1] > 200) & (sky[..., 2] < 120)).sum(axis=(1, 2)) > 30
+    t = np.arange(len(frames)) / fps
+    assert not lamp[t < 7.5].any() and lamp[(t > 8.5) & (t < 15.5)].mean() > 0.1, f"{path.name}: no beat lamp"
 
 
 def test_corobs_own_champions_walk_upright_and_keep_their_gait_on_both_bodies():
@@ -192,3 +228,32 @@ def test_corobs_own_champions_walk_upright_and_keep_their_gait_on_both_bodies():
         assert len(ok) >= 3, (body, [p.name for p in mine])
         assert any(min(p.fitness) > 0 for p in ok), body
         assert all("corob evolution" in p.provenance["source"] for p in mine)
+
+
+def _tempo_checked():
+    """The default, S3-4 and the first adaptive preset: those whose recorded tempo map the next test re-measures."""
+    rows = {n: presets.load(n) for n in NAMES}
+    names = [presets.default_name(), "S3-4"] + [n for n, p in rows.items() if p.adaptive is not None][:1]
+    return [n for n in dict.fromkeys(names) if n in rows and rows[n].tempo]
+
+
+@pytest.mark.parametrize("name", _tempo_checked())
+def test_a_presets_recorded_tempo_map_never_drifts(name, bodies):
+    """A handful of the recorded tempos re-run with the first seed give the recorded first run's Q and H exactly."""
+    from corob import tempo
+
+    p = presets.load(name)
+    rec = p.tempo
+    pts = rec["tempos"]
+    for rng in ("ratio", "bpm"):
+        mine = [t for t in pts if t["range"] == rng]
+        assert rec["coverage"][rng] == pytest.approx(np.mean([t["locked"] for t in mine]))
+    # One locked and one not from each range, where there are.
+    picks = []
+    for rng in ("ratio", "bpm"):
+        for locked in (True, False):
+            picks += [t for t in pts if t["range"] == rng and t["locked"] == locked][:1]
+    for t in picks:
+        tm = tempo.preset_tempo_map(p, tempos=[tempo.Tempo(t["range"], t["value"], t["period_steps"])], repeats=1,
+                                    body=bodies[p.body])
+        assert tm.points[0].q == t["Q_runs"][0] and tm.points[0].height == t["H_runs"][0], (name, t["value"])
