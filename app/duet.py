@@ -10,7 +10,7 @@ sound in its own voice (:func:`corob.sonify.footstep_kind`); Rerun records it al
 This module composes the real-time pieces of ``corob play`` rather than changing them: the
 timing rule :func:`app.session.pace`, the person's onsets through :class:`app.session.ImpulseQueue`,
 the window :class:`app.viewer.Viewer` (given the scene as its body), :class:`app.sound.SoundOut`
-and the inputs of :func:`app.play._source`.
+and the inputs of :func:`app.play.make_source`.
 """
 
 from __future__ import annotations
@@ -452,7 +452,7 @@ def run(args) -> int:
     from corob import duet
     from corob.sonify import SoundSet, parse_sound_set
 
-    from .play import _check_wav, _source, _unwrapped
+    from .play import check_wav, inner_source, make_source
     from .session import Controls
     from .viewer import Viewer, display_available
 
@@ -467,7 +467,7 @@ def run(args) -> int:
         sounds = parse_sound_set(args.sound) if args.sound is not None else SoundSet.BOTH
     except ValueError as e:
         raise DuetError(str(e)) from None
-    wav = _check_wav(args.wav)
+    wav = check_wav(args.wav)
     rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn and not args.json and args.video is None else None)
     if rrd is not None:
         from .rerun_log import check_rrd
@@ -489,7 +489,7 @@ def run(args) -> int:
     names = [p.name for p in chosen]
     source = None
     if text != "none":
-        source = _source(text, min(p.t0_s for p in chosen if p.t0_s) if any(p.t0_s for p in chosen) else None,
+        source = make_source(text, min(p.t0_s for p in chosen if p.t0_s) if any(p.t0_s for p in chosen) else None,
                          args.seed, headless=headless)
     duration = args.duration if args.duration is not None else (40.0 if headless else None)
     seeds = _seeds(args.seed, n)
@@ -508,7 +508,7 @@ def run(args) -> int:
         speaker = SoundOut(sounds)
     session = DuetSession(ens, scene, source, seeds=seeds, sinks=sinks, realtime=realtime, duration_s=duration,
                           controls=controls, sound=speaker,
-                          beat_sound=bool(getattr(_unwrapped(source), "needs_clicks", False)),
+                          beat_sound=bool(getattr(inner_source(source), "needs_clicks", False)),
                           record_sound=wav is not None)
     viewer = terminal = None
 

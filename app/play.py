@@ -18,7 +18,7 @@ from corob.errors import UserError
 
 from .onsets import EVENT_CHOICES, INPUT_CHOICES
 
-__all__ = ["add_parser", "run", "list_inputs"]
+__all__ = ["add_parser", "run", "list_inputs", "make_source", "inner_source", "check_wav"]
 
 DEFAULT_RRD = "corob-play.rrd"
 #: The default metronome: beats at 1.25 x the robot's natural period (the paper's Fig 6 slower case).
@@ -86,7 +86,7 @@ def _robot_spec(args):
     return [(q.name, q.cpg, q.filter, args.body or q.body, q.t0_s, q.adaptive) for q in order]
 
 
-def _source(text: str, t0_s: float | None, seed: int, *, headless: bool, events: str | None = None):
+def make_source(text: str, t0_s: float | None, seed: int, *, headless: bool, events: str | None = None):
     """The onset source named by ``--input`` (``events``: ``--events``, None for the default)."""
     audio = text == "mic" or text.startswith("mic:") or not (
         text in ("keyboard", "midi") or text.startswith(("midi:", "metronome")) or _is_midi_file(text))
@@ -202,11 +202,12 @@ class _KeptStream:
         return list(self.keep(self.inner.until(t_end)))
 
 
-def _unwrapped(source):
+def inner_source(source):
+    """The source a wrapper (the stimulus window) passes through; the source itself otherwise."""
     return getattr(source, "source", source)
 
 
-def _check_wav(text):
+def check_wav(text):
     """The ``--wav`` path, checked before anything runs (its folder exists, the name ends in .wav)."""
     if text is None:
         return None
@@ -245,7 +246,7 @@ def run(args) -> int:
         sounds = parse_sound_set(args.sound) if args.sound is not None else SoundSet.BOTH
     except ValueError as e:
         raise PlayError(str(e)) from None
-    wav = _check_wav(args.wav)
+    wav = check_wav(args.wav)
     rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn else None)
     if rrd is not None:
         from .rerun_log import check_rrd
@@ -265,7 +266,7 @@ def run(args) -> int:
     robot = Robot(cpg, body, filt, adaptive=adaptive)
     if headless and not args.realtime and (args.input in ("keyboard", "midi") or args.input.startswith(("mic", "midi:"))):
         raise PlayError(f"--input {args.input} needs real time: a window, or --headless --realtime")
-    source = _source(args.input, t0, args.seed, headless=headless, events=args.events)
+    source = make_source(args.input, t0, args.seed, headless=headless, events=args.events)
     if args.stim_window:
         source = _Windowed(source, *args.stim_window)
     duration = args.duration if args.duration is not None else (20.0 if headless else None)
@@ -284,7 +285,7 @@ def run(args) -> int:
         speaker = SoundOut(sounds)
     session = Session(robot, source, sinks=sinks, realtime=True if not headless else args.realtime,
                       duration_s=duration, controls=controls, seed=args.seed, sound=speaker,
-                      beat_sound=bool(getattr(_unwrapped(source), "needs_clicks", False)),
+                      beat_sound=bool(getattr(inner_source(source), "needs_clicks", False)),
                       record_sound=wav is not None)
     tap = getattr(source, "tap", None)
     cycle = {"i": 0}
