@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from corob import analysis, units
+from corob.stimulus import onset_steps
 from corob.body import Footsteps, StepRecorder
 from corob.robot import Robot
 from corob.sonify import BEAT
@@ -136,7 +137,7 @@ class ImpulseQueue:
         used = []
         while self._pending and self._pending[0] < end_s - 1e-12:
             t = self._pending.pop(0)
-            k = int(math.floor(t / units.STEP_S + 1e-9)) - first
+            k = int(onset_steps(t)) - first
             if k < 0:
                 self.late += 1
                 k = 0
@@ -455,7 +456,7 @@ class Session:
         self.tracker.add(u, used, t_frame + units.DECISION_S)
         if self.frame % self.score_every == self.score_every - 1:
             self._score(hint)
-        lowpass = self._lowpass_trace()
+        lowpass = self.robot.lowpass_trace.copy()
         compute = time.perf_counter() - c0
         self.compute_times.append(compute)
         rec = FrameRecord(frame=self.frame, t_s=t_frame, stim=self._stim.copy(), lowpass=lowpass, u=u,

@@ -27,11 +27,12 @@ import mujoco
 import numpy as np
 
 import corob.evaluate as ev
-import corob.robot as robot_mod
+import corob.body as body_mod
 from corob import paperdata
 from corob.body import Body, standing_pose
+from corob.cpg import BURN_IN_STEPS
 
-SIM_S = 30.0 + ev.BURN_IN_STEPS * 0.1 / 12
+SIM_S = 30.0 + BURN_IN_STEPS * 0.1 / 12
 
 
 _CACHE: dict = {}  # per worker: champions and compiled bodies, built once
@@ -73,11 +74,11 @@ def main():
             t0 = time.perf_counter()
             ev.evaluate_cpg_once(c.genome, body, 111)
             walls.append(time.perf_counter() - t0)
-            robot_mod.mujoco.mj_step = timed
+            body_mod.mujoco.mj_step = timed  # the one module object MuJoCo is: patched wherever called
             t0 = time.perf_counter()
             ev.evaluate_cpg_once(c.genome, body, 111)
             total = time.perf_counter() - t0
-            robot_mod.mujoco.mj_step = real_step
+            body_mod.mujoco.mj_step = real_step
             inside.append(acc[0] / total)
         wall = float(np.median(walls))
         body.reset(*standing_pose(c.genome.body))

@@ -598,6 +598,32 @@ class Body:
         """Advance one 0.1 s decision (``substeps`` physics steps)."""
         mujoco.mj_step(self.model, self.data, nstep=self.substeps)
 
+    def step_decision_ramped(self, actuator_ids, prev, new, chunks: int, *, observer=None,
+                             observe_every: int | None = None, frame: int = 0) -> None:
+        """Advance one decision while the targets of ``actuator_ids`` move from ``prev`` to ``new``
+        in ``chunks`` equal steps, each held for ``substeps / chunks`` physics steps (corob's target
+        ramp, docs/model.md §11.2: a target that jumps drives the stiff servo into impacts).
+
+        ``observer(body, frame)``, if given, runs every ``observe_every`` physics steps (default:
+        once, at the decision's end).
+        """
+        ctrl = self.data.ctrl
+        m, d = self.model, self.data
+        delta = new - prev
+        chunk = self.substeps // chunks
+        if observer is None:
+            for c in range(1, chunks + 1):
+                ctrl[actuator_ids] = prev + (c / chunks) * delta
+                mujoco.mj_step(m, d, nstep=chunk)
+            return
+        every = observe_every or self.substeps
+        for c in range(1, chunks + 1):
+            ctrl[actuator_ids] = prev + (c / chunks) * delta
+            for k in range(chunk):
+                mujoco.mj_step(m, d)
+                if ((c - 1) * chunk + k + 1) % every == 0:
+                    observer(self, frame)
+
     # -- read-outs ------------------------------------------------------------------
 
     def observe(self) -> Observation:
@@ -613,6 +639,16 @@ class Body:
     def joint_velocities(self) -> np.ndarray:
         """Joint velocities, rad/s, shape (3, 4): rows hip, leg, knee."""
         return self.data.qvel[self.dof_adr]
+
+    def base_position(self) -> np.ndarray:
+        """The base centre in the world frame, m, shape (3,) (a view: copy it to keep it)."""
+        return self.data.xpos[self.base_body_id]
+
+    def tilt(self) -> tuple[float, float]:
+        """The base's (side, front) tilt, :func:`side_tilt` and :func:`front_tilt` of its z and x axes
+        (docs/model.md §2.4): what the CPG's tilt feedback reads at a decision's start."""
+        xmat = self.data.xmat[self.base_body_id]
+        return side_tilt(xmat[2::3], xmat[0::3]), front_tilt(xmat[0::3])
 
     def heading_rad(self) -> float:
         """Yaw of the base's x axis in the world xy plane, rad, 0 along +x, positive turning left."""

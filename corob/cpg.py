@@ -21,6 +21,7 @@ u of shape (12, B), so that LLVM vectorises across networks.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +44,7 @@ __all__ = [
     "run_batch",
     "BatchResult",
     "Stepper",
+    "Controller",
     "BURN_IN_STEPS",
 ]
 
@@ -144,14 +146,15 @@ def _dot4(m0, m1, m2, m3, x0, x1, x2, x3):
 
 @njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, use_fb, tr_u, tr_out, record,
-         cpg_dt=_DT):
+         cpg_dt=_DT, tr_lp=None):
     """``steps`` Euler steps of B networks in place (docs/model.md §1.2, and 3.2 with ``has_filter``).
 
     One network runs network-major (a tight scalar loop, the body loop's case); several run
     neuron-major with the network index innermost, which LLVM vectorises across networks.  ``coupled=False``
     steps the filter without feeding the CPG (the reference's embodied burn-in, docs/model.md §11.1 item 5).
     ``cpg_dt``: the CPG's Euler step in CPG units, dt / c for a time scale c on all of its tau and T
-    (corob's adaptive mode, :mod:`corob.adaptive`); the filter always steps by dt.
+    (corob's adaptive mode, :mod:`corob.adaptive`); the filter always steps by dt.  ``tr_lp``
+    (steps, B), if given with ``record``, receives the low-pass I_f after each step.
     """
     nb = u.shape[1]
     dt = _DT
@@ -267,6 +270,9 @@ def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, u
             for i in range(4):
                 for b in range(nb):
                     tr_out[n, i, b] = z_in[i, b]
+            if tr_lp is not None:
+                for b in range(nb):
+                    tr_lp[n, b] = lp[b]
     _flush_subnormal(v, fv)
 
 
@@ -330,6 +336,120 @@ class Stepper:
         st = stim if stim is not None else stim_buf
         _run(steps, self.u, self.v, self.cp, self.fu, self.fv, self.lp, self.fp, self.has_filter, coupled, idc, st,
              fbk, use_fb, tu, to, record)
+
+
+# --------------------------------------------------------------------------------------
+# One decision of the robot's controller: the CPG side of the controller-simulation seam.
+
+#: Signs of the tilt feedback per limb, CPG order (docs/model.md §2.4): R +1 on the left, F +1 on the hind limbs.
+_R = np.array([1.0, -1.0, 1.0, -1.0])
+_F = np.array([1.0, 1.0, -1.0, -1.0])
+_RAD_PER_UNIT = units.RAD_PER_ACTION_UNIT  # frozen into the kernel like _DT
+
+
+@njit(cache=True, error_model="numpy")
+def _decide(side, front, gains, u, v, cp, fu, fv, lp, fp, has_filter, idc, stim, fb, tr_u, tr_out, tr_lp, old_h,
+            amp, zero, ramp, theta_c, out_rad, cpg_dt):
+    """One decision's controller work: tilt feedback, 12 CPG steps, leg and knee targets (docs/model.md §2.2, 2.4).
+
+    ``side``/``front`` the tilt observed at the decision's start; ``gains`` (2, 8) side- and
+    front-tilt gains per feedback row (4 * neuron + limb); ``old_h`` (8,) h(u_A), h(u_B) at the
+    previous decision's end, updated in place; ``amp``/``zero`` (2,) leg and knee amplitude and
+    zero angle; ``out_rad`` (8,) receives leg targets then knee targets, rad; ``cpg_dt`` the CPG's
+    Euler step (dt / c, :mod:`corob.adaptive`).
+    """
+    steps = idc.shape[0]
+    for n in range(steps):
+        for r in range(8):
+            fb[n, r, 0] = gains[0, r] * side + gains[1, r] * front
+    _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, True, idc, stim, fb, True, tr_u, tr_out, True, cpg_dt, tr_lp)
+    for i in range(4):
+        for k in range(2):
+            h = u[3 * i + k, 0]
+            h = h * (h > 0.0)
+            delta = old_h[4 * k + i] - h
+            old_h[4 * k + i] = h
+            x = 2.0 * amp[k] * delta
+            s0 = 1.0 / (1.0 + math.exp(-x)) - 0.5
+            cmd = 2.0 * ramp * s0 + zero[k] + (theta_c if k == 0 else 0.0)
+            out_rad[4 * k + i] = cmd * _RAD_PER_UNIT
+
+
+class Controller:
+    """The CPG side of the robot: one 0.1 s decision from the body's tilt to its leg and knee targets.
+
+    ``Controller(cpg)`` for a :class:`CPG` (with or without its filter); :meth:`reset` seeds and
+    burns it in, then each :meth:`decide` takes the tilt observed at the decision's start, the
+    drive, theta_C, the amplitude ramp and the decision's 12 impulses, runs the 12 CPG steps
+    (tilt feedback into A and B, the filter into the interneurons, docs/model.md §2.4, 3.2) and
+    returns the 8 targets (leg LH, RH, LF, RF, then knee), rad.  The per-step traces come out
+    with it: u, the filter output and the low-pass I_f after each step.  :class:`corob.robot.Robot`
+    composes it with a :class:`corob.body.Body`.
+    """
+
+    def __init__(self, cpg: CPG):
+        self.cpg = cpg
+        bp = cpg.genome.body
+        self._gains = np.stack([
+            np.concatenate([bp.q_a_side * _R, bp.q_b_side * _R]),
+            np.concatenate([bp.q_a_front * _F, bp.q_b_front * _F]),
+        ])
+        self._amp = np.array([bp.leg_amp, bp.knee_amp])
+        self._zero = np.array([bp.leg_zero, bp.knee_zero])
+        spd = units.STEPS_PER_DECISION
+        self._idc = np.empty((spd, 1))
+        self._fb = np.zeros((spd, 8, 1))
+        self._no_stim = np.zeros((spd, 1))
+        self._stim = np.zeros((spd, 1))
+        #: (12, 12, 1) u after each step of the last decision that was given no ``tr_u``
+        self.u_trace = np.empty((spd, 12, 1))
+        self._tr_out = np.zeros((spd, 4, 1))
+        #: (12, 1) the low-pass I_f after each step of the last decision (zeros without a filter)
+        self.lowpass_trace = np.zeros((spd, 1))
+        self.targets_rad = np.empty(8)
+        self.stepper = None
+
+    @property
+    def has_filter(self) -> bool:
+        return self.cpg.filter is not None
+
+    def reset(self, seed: int, filter_seed: int | None = None, *, burn_in_i_dc: float = 1.0,
+              burn_in_steps: int = BURN_IN_STEPS) -> None:
+        """Seed the state (docs/model.md §11.1 item 3) and burn it in, the filter uncoupled (§11.1 item 5)."""
+        self.stepper = self.cpg.stepper(self.cpg.initial_state(seed, filter_seed))
+        self.stepper.step(burn_in_steps, burn_in_i_dc, coupled=False)
+        st = self.stepper
+        self._old_h = np.concatenate([np.maximum(st.u[0::3, 0], 0.0), np.maximum(st.u[1::3, 0], 0.0)])
+        self.lowpass_trace.fill(float(st.lp[0]))
+
+    def decide(self, side: float, front: float, i_dc: float, theta_c: float, ramp: float, stimulus=None, *,
+               cpg_dt: float = _DT, tr_u=None, tr_out=None) -> np.ndarray:
+        """One decision; returns the 8 targets, rad (a buffer rewritten by the next call).
+
+        ``stimulus``: None or the decision's 12 per-step impulse values (shape (12, 1) or (12,)).
+        ``tr_u`` (12, 12, 1) and ``tr_out`` (12, 4, 1), if given, receive u and the filter output
+        after each CPG step; :attr:`lowpass_trace` always receives I_f.  ``cpg_dt``: the CPG's
+        Euler step (dt / c in corob's adaptive mode).
+        """
+        if self.stepper is None:
+            raise RuntimeError("call reset(seed) before the first decision")
+        st = self.stepper
+        self._idc.fill(i_dc)
+        if stimulus is None:
+            s = self._no_stim
+        else:
+            s = self._stim
+            s[:, 0] = np.ravel(stimulus)
+        _decide(side, front, self._gains, st.u, st.v, st.cp, st.fu, st.fv, st.lp, st.fp, st.has_filter, self._idc,
+                s, self._fb, self.u_trace if tr_u is None else tr_u, self._tr_out if tr_out is None else tr_out,
+                self.lowpass_trace, self._old_h, self._amp, self._zero, ramp, float(theta_c), self.targets_rad,
+                cpg_dt)
+        return self.targets_rad
+
+    @property
+    def last_stimulus(self) -> np.ndarray:
+        """The (12, 1) impulses of the last decision (zeros if it had none)."""
+        return self._stim
 
 
 # --------------------------------------------------------------------------------------

@@ -188,10 +188,9 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
     unstable = None
     done = 0
     for j in range(frames):
-        xmat = d.xmat[bid]
-        position[j] = d.xpos[bid]
-        heading[j] = math.atan2(xmat[3], xmat[0])
-        height[j] = d.xpos[bid, 2]
+        position[j] = body.base_position()
+        heading[j] = body.heading_rad()
+        height[j] = position[j, 2]
         s = None if stim is None else stim[j * spd:(j + 1) * spd]
         tilt[j] = robot.frame(schedule.i_dc[j], schedule.theta_c[j], s, tr_u=rec_u[j], tr_out=rec_out[j],
                               observer=observer, observe_every=observe_every)
@@ -208,8 +207,8 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
             unstable = body.instability()
             if unstable is not None:
                 break
-    position[done] = d.xpos[bid]
-    heading[done] = math.atan2(d.xmat[bid, 3], d.xmat[bid, 0])
+    position[done] = body.base_position()
+    heading[done] = body.heading_rad()
     u_trace = rec_u[:done].reshape(done * spd, 4, 3)
     f_out = rec_out[:done].reshape(done * spd, 4) if robot.has_filter else None
     return Rollout(position=position[:done + 1], heading_rad=heading[:done + 1], height_m=height[:done],

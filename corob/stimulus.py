@@ -17,7 +17,7 @@ from corob import checks, units
 from corob.errors import UserError
 from corob.genome import IMPULSE_HEIGHT
 
-__all__ = ["impulse_train", "onsets_to_train", "lowpass", "stimulus_period_steps"]
+__all__ = ["impulse_train", "onset_steps", "onsets_to_train", "lowpass", "stimulus_period_steps"]
 
 
 def _check_int(name, value, minimum):
@@ -62,6 +62,18 @@ def impulse_train(period_steps: int, n_steps: int, skip_every=4, jitter: float =
     return train
 
 
+#: An onset exactly on a step boundary (k * STEP_S, as analysis.onset_times returns) must land in
+#: step k; the division can round it to just below k.
+_ON_BOUNDARY = 1e-9
+
+
+def onset_steps(onset_times_s, start_s: float = 0.0) -> np.ndarray:
+    """The CPG step each onset falls in, int64, the shape of ``onset_times_s``: step k covers
+    [start_s + k * STEP_S, start_s + (k + 1) * STEP_S).  The one rule for files, taps and the live session."""
+    t = np.asarray(onset_times_s, dtype=np.float64)
+    return np.floor((t - start_s) / units.STEP_S + _ON_BOUNDARY).astype(np.int64)
+
+
 def onsets_to_train(onset_times_s, n_steps: int, *, start_s: float = 0.0) -> np.ndarray:
     """An impulse train from onset times (taps, audio onsets), shape (n_steps,), values 0 or 1.
 
@@ -72,9 +84,7 @@ def onsets_to_train(onset_times_s, n_steps: int, *, start_s: float = 0.0) -> np.
     t = np.asarray(onset_times_s, dtype=np.float64).ravel()
     if not np.all(np.isfinite(t)):
         raise UserError("onset times must be finite numbers of seconds")
-    # An onset exactly on a step boundary (k * STEP_S, as analysis.onset_times returns) must land
-    # in step k; the division can round it to just below k.
-    k = np.floor((t - start_s) / units.STEP_S + 1e-9).astype(np.int64)
+    k = onset_steps(t, start_s)
     k = k[(k >= 0) & (k < n_steps)]
     train = np.zeros(n_steps)
     train[k] = 1.0

@@ -29,9 +29,9 @@ LAYERS = [
 
 
 #: Known departures, each to be removed when fixed (the tests fail if one is fixed and still listed):
-#: the compiled CPG kernel is still private while the robot's decision kernel calls it, and the
-#: preset store still holds the pipelines that build presets by evolution (issue 13 left both).
-KNOWN_PRIVATE = {"corob/robot.py: from corob.cpg import _run", "corob/duet.py: from corob.body import _look_at_xyaxes"}
+#: a new module (corob/duet.py) reaching into body.py, and the preset store still holding the
+#: pipelines that build presets by evolution.
+KNOWN_PRIVATE = {"corob/duet.py: from corob.body import _look_at_xyaxes"}
 KNOWN_UPWARD = {"corob.presets imports corob.evolve", "corob.presets imports corob.evolve.engine",
                 "corob.presets imports corob.evolve.final"}
 
