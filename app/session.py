@@ -489,18 +489,3 @@ class Session:
                 return  # still busy with the last window: skip this one rather than queue up
             self.scores = self._pending_scores.result()
         self._pending_scores = self._scorer.submit(self.tracker.copy().scores, hint)
-
-    def _lowpass_trace(self) -> np.ndarray:
-        """I_f after each of the decision's steps, rebuilt from the impulses (the kernel keeps only the last)."""
-        if not self.robot.has_filter:
-            return np.zeros(units.STEPS_PER_DECISION)
-        f = self.robot.cpg.filter.params.rate * units.DT_CU
-        decay = math.exp(-f)
-        last = self.robot.lowpass
-        # Walk backwards from the last value: I_f[n-1] = (I_f[n] - 100 f s[n]) / decay.
-        out = np.empty(units.STEPS_PER_DECISION)
-        x = last
-        for n in range(units.STEPS_PER_DECISION - 1, -1, -1):
-            out[n] = x
-            x = (x - 100.0 * f * self._stim[n]) / decay
-        return out
