@@ -173,8 +173,6 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
         stim = np.ascontiguousarray(stim[:n_steps, None])
     robot.reset(seed, filter_seed, burn_in_i_dc=schedule.burn_in_i_dc, theta_c=float(schedule.theta_c[0]))
 
-    d = body.data
-    bid = body.base_body_id
     rec_u = np.empty((frames, spd, 12, 1))
     rec_out = np.zeros((frames, spd, 4, 1))
     position = np.zeros((frames + 1, 3))
