@@ -14,8 +14,8 @@ layers listed before it (``tests/test_structure.py`` checks it):
 5. the simulation: ``body`` (the MuJoCo quadruped), ``robot`` (a CPG driving a body),
    ``evaluate`` (schedules, runs and their scores), ``video``;
 6. the store: ``presets`` (champion presets, JSON files in ``presets/``);
-7. evolution: ``evolve`` (NSGA-III, checkpoints, parallel evaluation, the F*_m picks, and the
-   pipelines that build presets from the paper's data and from runs);
+7. evolution: ``evolve`` (NSGA-III, checkpoints, parallel evaluation, the F*_m picks) and
+   ``champions`` (the pipelines that build presets: from the paper's data, from runs, adaptive);
 8. the paper's analyses: ``paperstats``;
 9. the command line: ``cli``.
 
@@ -26,5 +26,5 @@ The model and every choice corob makes are described in ``docs/model.md`` (shipp
 __version__ = "0.1.0"
 
 __all__ = ["units", "errors", "checks", "seeds", "genome", "neuron", "cpg", "filter", "stimulus", "reference", "analysis",
-           "disembodied", "body", "robot", "evaluate", "video", "paperdata", "paperstats", "evolve", "presets", "cli",
+           "disembodied", "body", "robot", "evaluate", "video", "paperdata", "paperstats", "evolve", "champions", "presets", "cli",
            "__version__"]

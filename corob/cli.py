@@ -433,29 +433,29 @@ def _report_default(folder) -> int:
 def _cmd_presets(args) -> int:
     import numpy as np
 
-    from corob import presets
+    from corob import champions, presets
 
     checks.check_workers(args.workers, args.oversubscribe)
     if args.from_run:
         out = presets.search_path()[0] if presets.search_path() else None
         if out is None:
             raise UsageError("no presets/ folder found; set COROB_PRESETS to one")
-        written = presets.build_run_presets(args.from_run, out / "corob", filter_gens=args.filter_gens,
-                                            filter_pop=args.filter_pop, repeats=args.repeats, workers=args.workers,
-                                            min_presets=args.min_presets, progress=True)
+        written = champions.build_run_presets(args.from_run, out / "corob", filter_gens=args.filter_gens,
+                                              filter_pop=args.filter_pop, repeats=args.repeats, workers=args.workers,
+                                              min_presets=args.min_presets, progress=True)
         print(f"wrote {len(written)} presets: " + ", ".join(p.stem for p in written))
         return _report_default(out)
     if args.build_paper:
         out = presets.search_path()[0] / "paper" if presets.search_path() else None
         if out is None:
             raise UsageError("no presets/ folder found; set COROB_PRESETS to one")
-        written = presets.build_paper_presets(out, seed=args.seed, repeats=args.repeats)
+        written = champions.build_paper_presets(out, seed=args.seed, repeats=args.repeats)
         print(f"wrote {len(written)} presets to {out}")
         return _report_default(out.parent)
     if args.set_default:
         return _report_default(None)
     if args.adaptive:
-        path = presets.build_adaptive_preset(args.adaptive, repeats=args.repeats)
+        path = champions.build_adaptive_preset(args.adaptive, repeats=args.repeats)
         print(f"wrote {path}")
         return _report_default(path.parent.parent)
     if args.record_tempo:
@@ -464,7 +464,7 @@ def _cmd_presets(args) -> int:
             p = presets.load(n)
             if p.filter is None or not p.t0_s:
                 continue
-            cov = presets.load(presets.record_tempo(n).stem).tempo["coverage"]
+            cov = presets.load(champions.record_tempo(n).stem).tempo["coverage"]
             print(f"{n}: coverage {cov['ratio']:.0%} of 0.5-2.0 x T0, {cov['bpm']:.0%} of 60-200 BPM")
         return 0
     names = presets.available()

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from corob import paperdata, presets, units
+from corob import champions, paperdata, presets, units
 from corob.body import Body
 from corob.evaluate import evaluate_cpg, evaluate_filter, natural_period_s
 
@@ -146,7 +146,7 @@ def test_a_corob_run_becomes_presets_of_its_upright_champions(tmp_path):
     rest = sorted((r for r in final if min(r["fitness"]) >= 0 and tuple(r["alleles"]) not in chosen),
                   key=lambda r: -sum(r["fitness"]))
     assert rest[0]["alleles"] == dropped["alleles"]
-    written = presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1,
+    written = champions.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1,
                                         min_presets=99, max_extra=1)
     assert len(written) <= len(picks) + 1
     assert sorted(f.name for f in run.glob("filter-*")) == sorted([f"filter-m{p['m']}" for p in picks] + ["filter-r1"])
@@ -163,9 +163,9 @@ def test_a_corob_run_becomes_presets_of_its_upright_champions(tmp_path):
     for f in fruns:
         assert load_run(f).config.free_swing > 0
     # A later pass meets the earlier pick's run: resumed when it is the same run, refused when not.
-    presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1, min_presets=0)
+    champions.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1, min_presets=0)
     with pytest.raises(presets.PresetError, match="another configuration"):
-        presets.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1, seed=9)
+        champions.build_run_presets(run, tmp_path / "out", filter_pop=8, filter_gens=1, repeats=1, workers=1, seed=9)
 
 
 def test_the_readme_links_figure_6_videos_of_the_default_preset():

@@ -22,7 +22,7 @@ LAYERS = [
     ("measures", {"analysis", "disembodied"}),
     ("simulation", {"body", "robot", "evaluate", "video", "adaptive", "tempo", "sonify", "duet"}),
     ("store", {"presets"}),
-    ("evolution", {"evolve"}),
+    ("evolution", {"evolve", "champions"}),
     ("paper analyses", {"paperstats"}),
     ("command line", {"cli"}),
 ]
@@ -32,8 +32,7 @@ LAYERS = [
 #: a new module (corob/duet.py) reaching into body.py, and the preset store still holding the
 #: pipelines that build presets by evolution.
 KNOWN_PRIVATE = {"corob/duet.py: from corob.body import _look_at_xyaxes"}
-KNOWN_UPWARD = {"corob.presets imports corob.evolve", "corob.presets imports corob.evolve.engine",
-                "corob.presets imports corob.evolve.final"}
+KNOWN_UPWARD: set = set()
 
 
 def _modules(package: str) -> dict[str, Path]:

@@ -1,0 +1,229 @@
+"""The pipelines that make champion presets, beside the evolution (the store is :mod:`corob.presets`).
+
+* :func:`measure`: corob's own figures of a CPG and filter on a body (T0, gait, F1..F4, and H,
+  T_out, Q and the swing ratio at the five final ratios), what every preset records;
+* :func:`build_paper_presets`: the paper's 38 champions with their best filters (docs/model.md §5, §8.6);
+* :func:`build_run_presets`: a corob CPG run's F*_m picks, a filter evolved for each, kept when upright
+  and entraining (``corob presets --from-run``);
+* :func:`build_adaptive_preset`, :func:`record_tempo`: a preset played with corob's adaptive time
+  scale, and a preset's recorded tempo map.
+
+They evolve, evaluate and measure (MuJoCo, minutes to hours); the store only reads and writes files.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from corob import analysis
+from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
+from corob.genome import CPGGenome, FilterGenome
+from corob.presets import Preset, PresetError, entrains_upright, load, paper_best_filter
+
+__all__ = ["measure", "record_tempo", "build_adaptive_preset", "build_paper_presets", "build_run_presets"]
+
+
+def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_repeats: int = 3,
+            ratios=None, adaptive=None) -> dict:
+    """corob's own figures of a CPG (and filter) on a body: T0, gait, F1..F4, and H, T_out, Q per ratio."""
+    import numpy as np
+
+    from corob import __version__
+    from corob.body import Body
+    from corob.evaluate import FILTER_RATIOS_FINAL, evaluate_cpg, evaluate_filter, natural_gait
+
+    ratios = FILTER_RATIOS_FINAL if ratios is None else ratios
+    b = Body(body)
+    t0, free_swing = natural_gait(cpg, b, seed=seed)
+    res = evaluate_cpg(cpg, b, seed=seed, repeats=cpg_repeats)
+    ev = res.median_evaluation
+    out = {"t0_s": t0, "gait": ev.gait, "fitness": list(res.fitness), "filter_scores": None,
+           "corob_version": __version__}
+    if filter is not None and t0 > 0:
+        fr = evaluate_filter(cpg, filter, b, t0_s=t0, ratios=ratios, seed=seed, repeats=repeats, adaptive=adaptive)
+        per = len(fr.runs) // len(ratios)
+        out["filter_scores"] = {
+            "ratios": list(fr.ratios), "H": list(fr.height), "T_out_s": list(fr.t_out_s), "Q": list(fr.q),
+            "mean_Q": float(np.mean(fr.q)), "sigma0": fr.sigma0, "repeats": repeats,
+            # The gait's swing under the beats over its free swing: near 0 means the filter
+            # silences the CPG (a perfect Q of the leftover ripple), near 1 that it entrains it.
+            "swing_ratio": [analysis.swing_ratio(w, free_swing) for w in fr.swing],
+            "Q_runs": [[r.q for r in fr.runs[k * per:(k + 1) * per]] for k in range(len(ratios))],
+            "H_runs": [[r.height for r in fr.runs[k * per:(k + 1) * per]] for k in range(len(ratios))],
+        }
+    return out
+
+
+def record_tempo(name: str, *, repeats: int = 3) -> Path:
+    """Measure preset ``name``'s tempo map as it is played (:func:`corob.tempo.preset_tempo_map`, both
+    ranges, seed 111) and record it in its file under ``"tempo"`` (the other fields are kept)."""
+    from corob import tempo
+
+    p = load(name)
+    tm = tempo.preset_tempo_map(p, repeats=repeats)
+    doc = json.loads(p.path.read_text())
+    doc["tempo"] = tempo.coverage_record(tm)
+    p.path.write_text(json.dumps(doc, indent=1) + "\n")
+    return p.path
+
+
+def build_adaptive_preset(name: str, out_dir=None, *, settings=None, repeats: int = 5, tempo_repeats: int = 3) -> Path:
+    """``out_dir/<name>-adaptive.json`` (default: beside preset ``name``): it, played with corob's adaptive time scale.
+
+    The same CPG and filter; ``play.adaptive`` holds ``settings`` (default
+    :class:`corob.adaptive.AdaptiveTimeScale` with the preset's T0 as its base period); the
+    filter scores and the tempo map are measured as it is played.
+    """
+    from dataclasses import replace
+
+    from corob import __version__, tempo
+    from corob.adaptive import AdaptiveTimeScale
+
+    src = load(name)
+    if src.filter is None or not src.t0_s:
+        raise PresetError(f"preset {name} has no filter or no natural period: nothing to adapt to")
+    settings = settings or AdaptiveTimeScale(base_period_s=src.t0_s)
+    m = measure(src.cpg, src.filter, src.body, repeats=repeats, adaptive=settings)
+    # Beside its source (a paper champion stays with the paper's, keeping their recorded figures).
+    p = replace(src, name=f"{name}-adaptive", filter_scores=m["filter_scores"],
+                play={"adaptive": settings.to_json()}, path=None,
+                provenance={"source": f"{src.provenance.get('source', name)}; preset {name} played with corob's "
+                                      f"adaptive time scale (corob.adaptive)",
+                            "command": f"corob presets --adaptive {name}", "seed": 111,
+                            "corob_version": __version__, "from": src.provenance},
+                notes=f"{name}'s CPG and filter; the CPG's time scale adapts to the beat (play.adaptive).")
+    p = replace(p, tempo=tempo.coverage_record(tempo.preset_tempo_map(p, repeats=tempo_repeats)))
+    return p.save(Path(out_dir if out_dir is not None else src.path.parent) / f"{p.name}.json")
+
+
+def build_paper_presets(out_dir, *, seed: int = 111, repeats: int = 5, names=None) -> list[Path]:
+    """Write ``presets/paper/NAME.json`` for the paper's 38 champions with their best filters.
+
+    Each holds the paper's recorded figures (header T0, the best filter's final3 row and mean
+    Q, the _final F1..F4) beside corob's own measurement on its MuJoCo body.
+    """
+    import numpy as np
+
+    from corob import __version__, paperdata
+
+    out_dir = Path(out_dir)
+    written = []
+    for c in paperdata.champions():
+        if names and c.name not in names:
+            continue
+        best = paper_best_filter(c.filter_file())
+        recorded = {tuple(r.alleles): r.fitness for r in paperdata.evolution_final(c.body, c.run).records}
+        paper = {"t0_s": c.base_period_s, "fitness": list(recorded[tuple(c.genome.alleles)]),
+                 "brain_file": c.brain_file.name}
+        filt = None
+        notes = ("The paper's champion and its best filter (docs/model.md §5 rule applied to _final3 as the paper did, "
+                 "although its columns mix H and Q, docs/model.md §10 item 5).")
+        if best is None:
+            notes = "The paper's champion; no filter of its final3 file keeps every height >= 0.75, so it has none."
+        else:
+            filt = FilterGenome.from_alleles(best[0])
+            paper.update(filter_final3=list(best[1]), filter_mean_q=float(np.mean(best[1][1::2])))
+        m = measure(c.genome, filt, c.body, seed=seed, repeats=repeats)
+        preset = Preset(name=c.name, body=c.body, cpg=c.genome, filter=filt, t0_s=m["t0_s"], gait=m["gait"],
+                        fitness=tuple(m["fitness"]), filter_scores=m["filter_scores"], paper=paper,
+                        provenance={"source": "paper (Szorkovszky, Veenstra, Glette), data MIT: "
+                                              "corob/data/paper/LICENSE",
+                                    "command": f"corob presets --build-paper --seed {seed} --repeats {repeats}",
+                                    "seed": seed, "corob_version": __version__},
+                        notes=notes)
+        written.append(preset.save(out_dir / f"{c.name}.json"))
+    return written
+
+
+def _run_candidates(run_dir: Path, picks: dict):
+    """(tag, how it was chosen, alleles): the F*_m picks, then the other re-evaluated genomes with
+    every F_m >= 0 by their sum F1 + .. + F4 (the F*_m score at z = 0)."""
+    from corob.evolve.final import FINAL
+
+    for p in picks["picks"]:
+        yield f"m{p['m']}", f"F*_m pick m={p['m']}", p["alleles"]
+    final = run_dir / FINAL
+    if not final.exists():
+        return
+    chosen = {tuple(p["alleles"]) for p in picks["picks"]}
+    rest = [r for r in json.loads(final.read_text())["genomes"]
+            if min(r["fitness"]) >= 0 and tuple(r["alleles"]) not in chosen]
+    rest.sort(key=lambda r: -sum(r["fitness"]))
+    for k, r in enumerate(rest, 1):
+        yield f"r{k}", f"rank {k} by F1+..+F4 of the re-evaluated genomes with every F_m >= 0, after the F*_m picks", \
+            r["alleles"]
+
+
+def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: int = 150, seed: int = 1,
+                      repeats: int = 5, workers: int | None = None, min_height: float = UPRIGHT_H,
+                      min_swing: float = MIN_SWING_RATIO, min_presets: int = 3, max_extra: int = 4,
+                      progress: bool = False) -> list[Path]:
+    """Champions of a corob CPG run as presets: pick, evolve a filter for each pick, keep the upright ones.
+
+    ``run_dir`` is a CPG evolution folder; its ``picks.json`` (``corob select``) is made if
+    missing.  For each F*_m pick: its natural period on the run's body, a filter evolution
+    with the disembodied surrogate (paper settings by default, corob's gait-keeping objective:
+    :attr:`corob.evolve.EvolutionConfig.free_swing`) in ``run_dir/filter-m<M>``, the embodied
+    final re-evaluation of that population (``corob select``), and its best filter.  A pick is
+    kept as ``out_dir/<run name>-m<M>.json`` when its filter keeps H above ``min_height`` at
+    all five ratios and the gait's swing under the beats at least ``min_swing`` of its free
+    swing (a filter that silences the CPG scores Q = 1 on the leftover ripple while the robot
+    stops); the others are not saved.  While fewer than ``min_presets`` are kept, up to
+    ``max_extra`` further genomes of the re-evaluated population follow (by F1 + .. + F4 among
+    those with every F_m >= 0; ``<run name>-r<K>``), since F*_m gives at most four picks and
+    fewer when z runs out before they differ.
+    """
+    from corob import __version__
+    from corob.body import Body
+    from corob.evaluate import natural_period_s
+    from corob.evolve import EvolutionConfig, evolve, load_run, resume
+    from corob.evolve.engine import measured_free_swing
+    from corob.evolve.final import PICKS, finalize
+
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    state = load_run(run_dir)
+    body = state.config.body
+    picks_path = run_dir / PICKS
+    picks = json.loads(picks_path.read_text()) if picks_path.exists() else finalize(run_dir, workers=workers)
+    written = []
+    extra = 0
+    for tag, how, alleles in _run_candidates(run_dir, picks):
+        if tag.startswith("r"):
+            if len(written) >= min_presets or extra >= max_extra:
+                break
+            extra += 1
+        cpg = CPGGenome.from_alleles(alleles)
+        t0 = natural_period_s(cpg, Body(body), seed=111)
+        if t0 <= 0:
+            continue  # no natural period: no stimulus period to entrain to
+        fdir = run_dir / f"filter-{tag}"
+        cfg = EvolutionConfig.paper_filter(cpg=tuple(cpg.alleles), t0_s=t0, body=body, seed=seed,
+                                           pop=filter_pop, generations=filter_gens, surrogate="disembodied",
+                                           free_swing=measured_free_swing(cpg, body, "disembodied"))
+        if (fdir / "checkpoint.json").exists():
+            old = load_run(fdir).config
+            if old != cfg:
+                raise PresetError(f"{fdir} holds a filter run with another configuration (an earlier pick or "
+                                  f"other settings); move it away to evolve this pick's filter afresh")
+            resume(fdir, workers=workers, progress=progress)
+        else:
+            evolve(cfg, fdir, workers=workers, progress=progress)
+        fpicks = finalize(fdir, repeats=repeats, workers=workers)
+        if not fpicks["picks"]:
+            continue
+        filt = FilterGenome.from_alleles(fpicks["picks"][0]["alleles"])
+        m = measure(cpg, filt, body, repeats=repeats)
+        if not entrains_upright(m["filter_scores"], min_height, min_swing):
+            continue  # the recorded figures must meet the rule: upright, and entraining rather than silencing
+        preset = Preset(
+            name=f"{run_dir.name}-{tag}", body=body, cpg=cpg, filter=filt, t0_s=m["t0_s"], gait=m["gait"],
+            fitness=tuple(m["fitness"]), filter_scores=m["filter_scores"], paper=None,
+            provenance={"source": f"corob evolution {run_dir.name}, generation {state.generation + 1}, {how}; "
+                                  f"filter: surrogate evolution {fdir.name}",
+                        "command": f"corob presets --from-run {run_dir}", "seed": 111,
+                        "cpg_run_seed": state.config.seed, "filter_run_seed": seed,
+                        "corob_version": __version__},
+            notes=f"Evolved in corob's {body} body ({state.config.pop} x {state.generation + 1} generations).")
+        written.append(preset.save(out_dir / f"{preset.name}.json"))
+    return written
