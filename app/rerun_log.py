@@ -111,6 +111,12 @@ class RerunLogger:
         self.rec.log("log", rr.TextLog(f"session {name} started"), static=False)
         self._static(body)
         self._t_step = None
+        # Per-CPG-step columns are sent every few decisions, not every one: each send_columns call
+        # keeps ~1.6 kB inside rerun-sdk 0.41 for good (about 200 MB an hour at one call per entity
+        # and decision; benchmarks/memory.py), batches of 10 keep an hour's growth to a few MB.
+        # A spawned viewer gets them every 0.5 s; a file only at the end matters.
+        self.columns_every = 5 if spawn else 10
+        self._cols: list = []
 
     # -- static ---------------------------------------------------------------------------
     def _static(self, body) -> None:
@@ -183,13 +189,8 @@ class RerunLogger:
                 rec.log(f"sync/{k}", rr.Scalars(float(v)))
             if scores.get("nm"):
                 rec.log("sync/nm", rr.TextLog(f"n:m {scores['nm']} (index {scores['nm_index']:.2f})"))
-        # Per CPG step: columns, one call per entity for the decision's 12 steps.
-        times = rr.TimeColumn("sim_time", duration=rec_.t_s + units.STEP_S * np.arange(1, spd + 1))
-        u = rec_.u.reshape(spd, 12)
-        rec.send_columns("neurons/cpg", indexes=[times],
-                         columns=rr.Scalars.columns(scalars=u.ravel()).partition([12] * spd))
-        rec.send_columns("stimulus/impulse", indexes=[times], columns=rr.Scalars.columns(scalars=rec_.stim))
-        rec.send_columns("stimulus/filtered", indexes=[times], columns=rr.Scalars.columns(scalars=rec_.lowpass))
+        # Per CPG step: columns, one call per entity for a batch of decisions (see columns_every).
+        times_td, rows = [], np.zeros((0, 4))
         if rec_.touchdowns:
             # At the physics step each foot landed (5 ms): one row of 4 per landing time, 1 for
             # each leg that landed then (two feet of a trot often land in the same step), else 0.
@@ -197,8 +198,31 @@ class RerunLogger:
             rows = np.zeros((len(times_td), 4))
             for t, g in rec_.touchdowns:
                 rows[times_td.index(t), g] = 1.0
-            rec.send_columns("footsteps", indexes=[rr.TimeColumn("sim_time", duration=np.array(times_td))],
-                             columns=rr.Scalars.columns(scalars=rows.ravel()).partition([4] * len(times_td)))
+        self._cols.append((rec_.t_s + units.STEP_S * np.arange(1, spd + 1), rec_.u.reshape(spd, 12).copy(),
+                           np.array(rec_.stim, dtype=float), np.array(rec_.lowpass, dtype=float), times_td, rows))
+        if len(self._cols) >= self.columns_every:
+            self._send_columns()
+
+    def _send_columns(self) -> None:
+        """Send the buffered per-CPG-step columns (and footsteps), one call per entity."""
+        cols, self._cols = self._cols, []
+        if not cols:
+            return
+        rr, rec = self.rr, self.rec
+        spd = units.STEPS_PER_DECISION
+        times = rr.TimeColumn("sim_time", duration=np.concatenate([c[0] for c in cols]))
+        u = np.concatenate([c[1] for c in cols])
+        rec.send_columns("neurons/cpg", indexes=[times],
+                         columns=rr.Scalars.columns(scalars=u.ravel()).partition([12] * (spd * len(cols))))
+        rec.send_columns("stimulus/impulse", indexes=[times],
+                         columns=rr.Scalars.columns(scalars=np.concatenate([c[2] for c in cols])))
+        rec.send_columns("stimulus/filtered", indexes=[times],
+                         columns=rr.Scalars.columns(scalars=np.concatenate([c[3] for c in cols])))
+        t_td = [t for c in cols for t in c[4]]
+        if t_td:
+            rows = np.concatenate([c[5] for c in cols])
+            rec.send_columns("footsteps", indexes=[rr.TimeColumn("sim_time", duration=np.array(t_td))],
+                             columns=rr.Scalars.columns(scalars=rows.ravel()).partition([4] * len(t_td)))
 
     def event(self, text: str, level: str = "INFO") -> None:
         self.rec.log("log", self.rr.TextLog(text, level=level))
@@ -207,6 +231,7 @@ class RerunLogger:
         """Flush, write the footer, move the finished file to ``rrd``; safe to call twice."""
         import os
 
+        self._send_columns()
         self.rec.flush()
         try:
             self.rec.disconnect()
