@@ -28,6 +28,8 @@ import math
 
 import numpy as np
 
+from corob.errors import SetupError
+
 __all__ = ["track_beats", "beat_envelope", "LiveBeatTracker"]
 
 #: The tracker's analysis hop in seconds (about 11.6 ms at 44.1 kHz).
@@ -177,7 +179,7 @@ class LiveBeatTracker:
         try:
             import aubio
         except ImportError:
-            raise RuntimeError("live beat tracking needs aubio (pip install aubio-ledfx)") from None
+            raise SetupError("live beat tracking needs aubio (pip install aubio-ledfx)") from None
         sr = float(sample_rate)
         if not math.isfinite(sr) or sr <= 0:
             raise ValueError(f"sample_rate must be a number > 0, got {sample_rate!r}")

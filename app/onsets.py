@@ -35,7 +35,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from corob.errors import UserError
+from corob.errors import SetupError, UserError
 
 __all__ = ["OnsetSource", "OnsetDetector", "detect_onsets", "INPUT_CHOICES", "EVENT_CHOICES"]
 
@@ -84,7 +84,7 @@ def _aubio():
     try:
         import aubio
     except ImportError:
-        raise RuntimeError("onset detection needs aubio (pip install aubio-ledfx, part of corob[app])") from None
+        raise SetupError("onset detection needs aubio (pip install aubio-ledfx, part of corob[app])") from None
     return aubio
 
 

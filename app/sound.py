@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from corob.sonify import BEAT, VOICES, SoundSet, click, waveform
+from corob.errors import UserError
 
 __all__ = ["SoundOut"]
 
@@ -40,7 +41,7 @@ class SoundOut:
 
     def __init__(self, sounds: SoundSet = SoundSet.BOTH, *, delay_s: float = 0.15, device=None):
         if not (np.isfinite(delay_s) and delay_s >= 0):
-            raise ValueError(f"delay_s must be a finite number of seconds >= 0, got {delay_s!r}")
+            raise UserError(f"delay_s must be a finite number of seconds >= 0, got {delay_s!r}")
         self.sounds = sounds
         self.delay_s = float(delay_s)
         self.device = device

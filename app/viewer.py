@@ -30,6 +30,7 @@ import time
 import numpy as np
 
 from corob import units
+from corob.errors import SetupError
 
 __all__ = ["KEYS", "HELP", "Viewer", "display_available", "BEAT_LIT_S", "FLASH_S", "LEG_RGBA"]
 
@@ -109,7 +110,7 @@ class Viewer:
             self.handle = mujoco.viewer.launch_passive(body.model, self.data, key_callback=self._key,
                                                        show_left_ui=show_ui, show_right_ui=show_ui)
         except Exception as e:
-            raise RuntimeError(f"cannot open the MuJoCo viewer ({e}); use --headless to record an .rrd instead, "
+            raise SetupError(f"cannot open the MuJoCo viewer ({e}); use --headless to record an .rrd instead, "
                                "or run under a display (e.g. xvfb-run)") from e
         # MuJoCo's render thread: it must have finished (simulate.destroy()) before the
         # interpreter's exit runs glfw.terminate, or the process aborts on a held mutex.

@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from corob import units
+from corob.errors import UserError
 
 __all__ = ["AdaptiveTimeScale", "TimeScaleAdapter", "lock_period_s"]
 
@@ -68,28 +69,28 @@ class AdaptiveTimeScale:
 
     def __post_init__(self):
         if not 0.0 < self.gain <= 1.0:
-            raise ValueError(f"adaptive gain must be in (0, 1], got {self.gain!r}")
+            raise UserError(f"adaptive gain must be in (0, 1], got {self.gain!r}")
         if not 0.0 < self.min_scale <= 1.0 <= self.max_scale:
-            raise ValueError(f"adaptive scale bounds must satisfy 0 < min_scale <= 1 <= max_scale, "
+            raise UserError(f"adaptive scale bounds must satisfy 0 < min_scale <= 1 <= max_scale, "
                              f"got {self.min_scale!r}, {self.max_scale!r}")
         m = tuple(self.multiples) if isinstance(self.multiples, (list, tuple)) else ()
         if not m or any(isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= 8 for k in m):
-            raise ValueError(f"adaptive multiples must be a list of whole numbers in 1..8, got {self.multiples!r}")
+            raise UserError(f"adaptive multiples must be a list of whole numbers in 1..8, got {self.multiples!r}")
         object.__setattr__(self, "multiples", m)
         if self.prefer not in m:
-            raise ValueError(f"adaptive prefer must be one of the multiples {list(m)}, got {self.prefer!r}")
+            raise UserError(f"adaptive prefer must be one of the multiples {list(m)}, got {self.prefer!r}")
         if not self.prefer_margin >= 0:
-            raise ValueError(f"adaptive prefer_margin must be >= 0, got {self.prefer_margin!r}")
+            raise UserError(f"adaptive prefer_margin must be >= 0, got {self.prefer_margin!r}")
         if not self.hold_beats >= 1.0:
-            raise ValueError(f"adaptive hold_beats must be >= 1, got {self.hold_beats!r}")
+            raise UserError(f"adaptive hold_beats must be >= 1, got {self.hold_beats!r}")
         if self.limb not in (0, 1, 2, 3):
-            raise ValueError(f"adaptive limb must be 0..3, got {self.limb!r}")
+            raise UserError(f"adaptive limb must be 0..3, got {self.limb!r}")
         if self.base_period_s is not None and not self.base_period_s > 0:
-            raise ValueError(f"adaptive base_period_s must be positive or null, got {self.base_period_s!r}")
+            raise UserError(f"adaptive base_period_s must be positive or null, got {self.base_period_s!r}")
         if not self.max_correction >= 1.0:
-            raise ValueError(f"adaptive max_correction must be >= 1, got {self.max_correction!r}")
+            raise UserError(f"adaptive max_correction must be >= 1, got {self.max_correction!r}")
         if not self.window_beats > 0:
-            raise ValueError(f"adaptive window_beats must be positive, got {self.window_beats!r}")
+            raise UserError(f"adaptive window_beats must be positive, got {self.window_beats!r}")
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -100,11 +101,11 @@ class AdaptiveTimeScale:
     def from_json(cls, d) -> "AdaptiveTimeScale":
         """From a preset's ``play.adaptive`` object; unknown keys are an error naming the valid ones."""
         if not isinstance(d, dict):
-            raise ValueError(f"play.adaptive must be an object of settings, got {d!r}")
+            raise UserError(f"play.adaptive must be an object of settings, got {d!r}")
         names = {f.name for f in fields(cls)}
         bad = sorted(set(d) - names)
         if bad:
-            raise ValueError(f"unknown adaptive setting {bad[0]!r}; valid: {', '.join(sorted(names))}")
+            raise UserError(f"unknown adaptive setting {bad[0]!r}; valid: {', '.join(sorted(names))}")
         return cls(**d)
 
     def adapter(self) -> "TimeScaleAdapter":
@@ -118,7 +119,7 @@ def lock_period_s(beat_period_s: float, base_period_s: float, settings: Adaptive
     candidates; when none is, the bound nearest to one (the best the body can do).
     """
     if not (beat_period_s > 0 and base_period_s > 0):
-        raise ValueError(f"periods must be positive, got beat {beat_period_s!r}, base {base_period_s!r}")
+        raise UserError(f"periods must be positive, got beat {beat_period_s!r}, base {base_period_s!r}")
     lo, hi = settings.min_scale * base_period_s, settings.max_scale * base_period_s
     half = beat_period_s / 2
     mult = [k * half for k in settings.multiples]

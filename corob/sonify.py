@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from corob.errors import UserError
+
 __all__ = ["SoundSet", "parse_sound_set", "click", "footstep", "FOOTSTEP_HZ", "CLICK_HZ", "Event", "BEAT",
            "mix", "MixBuffer", "write_wav", "SAMPLE_RATE", "VOICES", "VOICE_PITCH", "footstep_kind", "waveform"]
 
@@ -55,7 +57,7 @@ def parse_sound_set(text: str) -> SoundSet:
     try:
         return SoundSet(str(text).strip().lower())
     except ValueError:
-        raise ValueError(f"--sound must be one of both, beats, steps, off; got {text!r}") from None
+        raise UserError(f"--sound must be one of both, beats, steps, off; got {text!r}") from None
 
 
 def click(sample_rate: float, duration_s: float = 0.012) -> np.ndarray:
@@ -82,7 +84,7 @@ def footstep_kind(leg: int, voice: int = 0) -> int:
     """The event kind of a footstep of ``leg`` (0..3) in ``voice`` (0..VOICES-1): ``4 voice + leg``;
     voice 0's kinds are the legs themselves, as a solo run has them."""
     if not 0 <= int(leg) < 4 or not 0 <= int(voice) < VOICES:
-        raise ValueError(f"leg must be 0..3 and voice 0..{VOICES - 1}, got leg {leg!r}, voice {voice!r}")
+        raise UserError(f"leg must be 0..3 and voice 0..{VOICES - 1}, got leg {leg!r}, voice {voice!r}")
     return 4 * int(voice) + int(leg)
 
 
@@ -94,9 +96,9 @@ def footstep(sample_rate: float, leg: int, duration_s: float = 0.06, voice: int 
     (0..VOICES-1) transposes it and changes its overtone: another robot's feet.
     """
     if not 0 <= int(leg) < 4:
-        raise ValueError(f"leg must be 0..3 (LH, RH, LF, RF), got {leg!r}")
+        raise UserError(f"leg must be 0..3 (LH, RH, LF, RF), got {leg!r}")
     if not 0 <= int(voice) < VOICES:
-        raise ValueError(f"voice must be 0..{VOICES - 1}, got {voice!r}")
+        raise UserError(f"voice must be 0..{VOICES - 1}, got {voice!r}")
     n = max(1, int(round(duration_s * sample_rate)))
     t = np.arange(n) / sample_rate
     f = FOOTSTEP_HZ[int(leg)] * VOICE_PITCH[int(voice)] * (1.0 - 0.1 * t / duration_s)
@@ -113,7 +115,7 @@ def waveform(sample_rate: float, kind: int) -> np.ndarray:
     if kind == BEAT:
         return click(sample_rate)
     if not 0 <= kind < 4 * VOICES:
-        raise ValueError(f"event kind must be {BEAT} (a beat) or 0..{4 * VOICES - 1} (4 voice + leg), got {kind!r}")
+        raise UserError(f"event kind must be {BEAT} (a beat) or 0..{4 * VOICES - 1} (4 voice + leg), got {kind!r}")
     return footstep(sample_rate, kind % 4, voice=kind // 4)
 
 
@@ -150,7 +152,7 @@ def mix(events, duration_s: float, sample_rate: int = SAMPLE_RATE, sounds: Sound
     """All ``events`` (``Event`` or ``(t_s, kind)`` pairs) mixed into a mono track of
     ``duration_s`` s, float32 shape (n,), clipped to [-1, 1].  ``sounds`` picks which kinds sound."""
     if not (np.isfinite(duration_s) and duration_s >= 0):
-        raise ValueError(f"duration_s must be a finite number of seconds >= 0, got {duration_s!r}")
+        raise UserError(f"duration_s must be a finite number of seconds >= 0, got {duration_s!r}")
     buf = MixBuffer(sample_rate, sounds)
     buf.add(events)
     return buf.render(int(round(duration_s * sample_rate)))

@@ -32,6 +32,7 @@ import numpy as np
 
 from corob import analysis, units
 from corob.analysis import MIN_SWING_RATIO
+from corob.errors import UserError
 from corob.seeds import run_seeds
 
 __all__ = ["Tempo", "TempoPoint", "TempoMap", "ratio_tempos", "bpm_tempos", "parse_ratio_range",
@@ -63,7 +64,7 @@ def ratio_tempos(t0_s: float, lo: float = RATIO_RANGE[0], hi: float = RATIO_RANG
                  n: int = RATIO_RANGE[2]) -> tuple[Tempo, ...]:
     """``n`` log-spaced ratios lo..hi of the natural period ``t0_s``, delivered in whole CPG steps."""
     if not t0_s > 0:
-        raise ValueError(f"t0_s (the natural period in s) must be positive, got {t0_s!r}")
+        raise UserError(f"t0_s (the natural period in s) must be positive, got {t0_s!r}")
     vals = np.geomspace(lo, hi, n) if n > 1 else np.array([lo])
     return tuple(Tempo("ratio", float(r), units.period_steps(float(r) * t0_s)) for r in vals)
 
@@ -78,7 +79,7 @@ def _triple(text: str, option: str, what: str) -> tuple[float, float, float]:
     try:
         a, b, c = (float(x) for x in text.split(":"))
     except ValueError:
-        raise ValueError(f"{option} must be LOW:HIGH:{what}, e.g. {option} "
+        raise UserError(f"{option} must be LOW:HIGH:{what}, e.g. {option} "
                          f"{'0.5:2.0:19' if what == 'COUNT' else '60:200:10'}, got {text!r}") from None
     return a, b, c
 
@@ -87,7 +88,7 @@ def parse_ratio_range(text: str) -> tuple[float, float, int]:
     """``"0.5:2.0:19"`` -> (0.5, 2.0, 19): 19 log-spaced ratios from 0.5 to 2.0 x T0."""
     lo, hi, n = _triple(text, "--ratios", "COUNT")
     if not (0 < lo <= hi) or n != int(n) or n < 1:
-        raise ValueError(f"--ratios needs 0 < LOW <= HIGH and a whole COUNT >= 1, got {text!r}")
+        raise UserError(f"--ratios needs 0 < LOW <= HIGH and a whole COUNT >= 1, got {text!r}")
     return lo, hi, int(n)
 
 
@@ -95,7 +96,7 @@ def parse_bpm_range(text: str) -> tuple[float, float, float]:
     """``"60:200:10"`` -> (60, 200, 10): 60, 70, .., 200 beats per minute."""
     lo, hi, step = _triple(text, "--bpm", "STEP")
     if not (0 < lo <= hi) or not step > 0 or 60.0 / lo > 30 or 60.0 / hi < 2 * units.STEP_S:
-        raise ValueError(f"--bpm needs 2 <= LOW <= HIGH <= 3600 and STEP > 0, got {text!r}")
+        raise UserError(f"--bpm needs 2 <= LOW <= HIGH <= 3600 and STEP > 0, got {text!r}")
     return lo, hi, step
 
 
@@ -252,7 +253,7 @@ class TempoMap:
         """The map a preset recorded (:func:`coverage_record`), without re-running it (runs' lock times are not kept)."""
         rec = preset.tempo
         if not rec:
-            raise ValueError(f"preset {preset.name} has no recorded tempo map (corob presets --record-tempo {preset.name})")
+            raise UserError(f"preset {preset.name} has no recorded tempo map (corob presets --record-tempo {preset.name})")
         pts = []
         for t in rec["tempos"]:
             n, m = (int(x) for x in t["nm"].split(":")) if t["nm"] != "-" else (0, 0)
@@ -287,15 +288,15 @@ def tempo_map(cpg, filter, body="normal", *, tempos=None, t0_s: float | None = N
     from corob.evaluate import natural_gait, sigma0, stimulated_run
 
     if filter is None:
-        raise ValueError("a tempo map needs a filter: only a filter hears the beats")
+        raise UserError("a tempo map needs a filter: only a filter hears the beats")
     if repeats < 1:
-        raise ValueError(f"repeats must be >= 1, got {repeats}")
+        raise UserError(f"repeats must be >= 1, got {repeats}")
     b = body if isinstance(body, Body) else Body(body)
     t0, free = natural_gait(cpg, b, seed=seed)
     if t0_s is not None:
         t0 = t0_s
     if not t0 > 0:
-        raise ValueError("this CPG has no natural period on this body: no tempo to compare with")
+        raise UserError("this CPG has no natural period on this body: no tempo to compare with")
     tempos = (ratio_tempos(t0) + bpm_tempos()) if tempos is None else tuple(tempos)
     s0 = sigma0(cpg, filter, seed=seed)
     points = []
@@ -478,7 +479,7 @@ def after_the_beats(cpg, filter, body="normal", *, t0_s: float, ratio: float, on
     r = rollout(cpg, b, constant_schedule(0.5, 0.0, frames), seed=seed, filter=filter, stimulus=train,
                 filter_seed=seed + 1, adaptive=adaptive)
     if r.unstable is not None:
-        raise RuntimeError(f"the body went unstable: {r.unstable}")
+        raise UserError(f"the body went unstable: {r.unstable}")
     last = float(np.flatnonzero(train)[-1] * units.STEP_S)
     re = analysis.limb_signal(r.u).real
     evs = [analysis.event_times(re[:, i]) for i in range(4)]
