@@ -7,6 +7,7 @@ or a new import is checked the moment it is written.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -321,3 +322,17 @@ def test_corob_model_prints_a_section_of_the_shipped_doc(capsys):
     assert out.startswith("### 6.3 ") and "### 6.4" not in out and "420" in out
     assert cli.main(["model", "13"]) == 2
     assert "no section 13; sections: 1, 1.1" in capsys.readouterr().err
+
+
+def test_errors_that_name_an_option_or_a_package_to_install_are_user_errors():
+    """The command line reports a UserError as one line and anything else as a bug (corob.errors): a
+    message that names an option (--x) or says what to pip install is for the user, so its class must be one."""
+    bad = []
+    for m, p in ALL.items():
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call) and isinstance(node.exc.func, ast.Name) \
+                    and node.exc.func.id in ("ValueError", "RuntimeError", "TypeError", "Exception"):
+                text = ast.unparse(node.exc)
+                if "pip install" in text or re.search(r"[\"'{ ]--[a-z]", text):
+                    bad.append(f"{p.relative_to(ROOT)}:{node.lineno}: {text[:90]}")
+    assert not bad, "\n".join(bad)
