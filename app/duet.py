@@ -87,7 +87,8 @@ def add_parser(sub) -> None:
                    help="robots whose CPG retunes its tempo to what it hears (corob.adaptive): auto (default: each "
                         "robot that hears a slower one), none, all, or letters")
     p.add_argument("--input", default="none",
-                   help="a person joins: none (default) | keyboard | mic[:DEVICE] | FILE | metronome[:BPM[:PATTERN]]")
+                   help="a person joins: none (default), or any input of corob play (keyboard, mic[:DEVICE], midi[:PORT], "
+                        "FILE, metronome[:BPM[:PATTERN]])")
     p.add_argument("--headless", action="store_true", help="no window, no sound: write the .rrd (auto without a display)")
     p.add_argument("--realtime", action="store_true", help="with --headless: pace to the wall clock")
     p.add_argument("--duration", type=checks.DURATION_S, default=None, help="seconds (default: 40 headless, endless in a window)")
@@ -479,7 +480,7 @@ def run(args) -> int:
     adaptive = _adaptive(args, n)
     realtime = True if not headless else args.realtime
     text = args.input
-    if text != "none" and not realtime and (text == "keyboard" or text.startswith("mic")):
+    if text != "none" and not realtime and (text in ("keyboard", "midi") or text.startswith(("mic", "midi:"))):
         raise DuetError(f"--input {text} needs real time: a window, or --headless --realtime")
     if args.video is not None:
         return _film(args, chosen, coupling, adaptive)

@@ -12,7 +12,8 @@ layers listed before it (``tests/test_structure.py`` checks it):
 3. the paper's data: ``paperdata`` (the files shipped in ``corob/data/paper``);
 4. measures: ``analysis`` (period, correlation, gait, Q, sync), ``disembodied`` (CPGs run alone);
 5. the simulation: ``body`` (the MuJoCo quadruped), ``robot`` (a CPG driving a body),
-   ``evaluate`` (schedules, runs and their scores), ``video``;
+   ``evaluate`` (schedules, runs and their scores), ``video``, ``adaptive``, ``tempo``, ``sonify``, ``duet``
+   (robots that hear each other's footsteps), ``duet_video`` (a duet on film, with its sound);
 6. the store: ``presets`` (champion presets, JSON files in ``presets/``);
 7. evolution: ``evolve`` (NSGA-III, checkpoints, parallel evaluation, the F*_m picks) and
    ``champions`` (the pipelines that build presets: from the paper's data, from runs, adaptive);
@@ -26,5 +27,5 @@ The model and every choice corob makes are described in ``docs/model.md`` (shipp
 __version__ = "0.1.0"
 
 __all__ = ["units", "errors", "checks", "seeds", "genome", "neuron", "cpg", "filter", "stimulus", "reference", "analysis",
-           "disembodied", "body", "robot", "evaluate", "video", "paperdata", "paperstats", "evolve", "champions", "presets", "cli",
+           "disembodied", "body", "robot", "evaluate", "video", "duet", "duet_video", "paperdata", "paperstats", "evolve", "champions", "presets", "cli",
            "__version__"]

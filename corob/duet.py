@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from corob import analysis, units
-from corob.body import LIMBS, StepRecorder, _look_at_xyaxes, build_mjcf, touchdowns
+from corob.body import LIMBS, StepRecorder, build_mjcf, touchdowns
 from corob.errors import UserError
 
 __all__ = [
@@ -585,8 +585,11 @@ class Scene:
                         group=3, mass=1e-6, rgba=[0, 0, 0, 0])
         # From in front and a little to the right, so the robots stand side by side in the picture.
         cam = np.array([1.3 + 0.3 * self.n, -0.7, 0.6])
+        look = -cam / np.linalg.norm(cam)
+        right = np.cross(look, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
         centre.add_camera(name="track", mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM, pos=cam,
-                          xyaxes=[float(v) for v in _look_at_xyaxes(-cam).split()])
+                          xyaxes=[*right, *np.cross(right, look)])
         for i, b in enumerate(bodies):
             child = mujoco.MjSpec.from_string(build_mjcf(b.morphology))
             child.delete(child.geom("floor"))

@@ -62,7 +62,7 @@ def _caption(frame: np.ndarray, lines, font) -> np.ndarray:
 
 
 def record_duet(presets, out, *, seconds: float = 30.0, couple_at_s: float = 8.0, coupling: duet.Coupling = duet.Coupling(),
-                adaptive="auto", seeds=None, fps: int = 25, width: int = 960, height: int = 540,
+                adaptive="auto", seeds=None, fps: int = 25, width: int = 960, height: int = 544,
                 i_dc: float = 0.5) -> tuple[Path, dict]:
     """Film a duet (or group) of ``presets`` for ``seconds`` s into ``out`` (.mp4, with sound).
 
