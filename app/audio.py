@@ -134,12 +134,14 @@ class StartedOutput(collections.namedtuple("StartedOutput", "stream clock sample
     with ``status`` saying why the output is silent (``"silent: ..."``)."""
 
 
-def start_output(make_callback, t0: float, *, device=None, blocksize: int = 512) -> StartedOutput:
+def start_output(make_callback, t0: float, *, device=None, blocksize: int = 512, attach=None) -> StartedOutput:
     """Open and start an output stream, falling back to silence: the one place the app's sound outputs
     (the metronome's clicks, the session's footsteps) decide that there is no sound and say why.
 
     ``make_callback`` and ``device`` as for :func:`open_output`; ``t0`` the session's
-    ``perf_counter`` origin for the :class:`OutputClock`.  Never raises for a missing or refusing device.
+    ``perf_counter`` origin for the :class:`OutputClock`; ``attach(clock)``, if given, runs before the
+    stream starts, so a callback that reads the clock has it from the first block.  Never raises
+    for a missing or refusing device.
     """
     try:
         stream, sr, name = open_output(make_callback, device=device, blocksize=blocksize)
@@ -147,6 +149,8 @@ def start_output(make_callback, t0: float, *, device=None, blocksize: int = 512)
         return StartedOutput(None, None, 0.0, "", f"silent: {e}")
     try:
         clock = OutputClock(stream, sr, blocksize, t0)
+        if attach is not None:
+            attach(clock)
         stream.start()
     except Exception as e:  # PortAudioError on start: no sound, but the session runs on
         close_stream(stream)

@@ -351,7 +351,8 @@ class Metronome:
     def _open_output(self) -> bool:
         from .audio import start_output
 
-        out = start_output(self._callback_factory, self._t0, device=self.device, blocksize=self.OUTPUT_BLOCK)
+        out = start_output(self._callback_factory, self._t0, device=self.device, blocksize=self.OUTPUT_BLOCK,
+                           attach=lambda clock: setattr(self, "_clock", clock))
         self._stream, self._clock = out.stream, out.clock
         if out.stream is None:  # silent, but the beats still come, by the clock
             self.audio_status = out.status

@@ -69,27 +69,18 @@ class SoundOut:
         return self._clock.glitches if self._clock is not None else 0
 
     def start(self, t0: float) -> bool:
-        from .audio import AudioUnavailable, OutputClock, close_stream, open_output
+        from .audio import start_output
 
         if self.sounds is SoundSet.OFF:
             self.status = "off (--sound off)"
             return False
-        try:
-            stream, sr, name = open_output(self._callback_factory, device=self.device, blocksize=self.BLOCK)
-        except AudioUnavailable as e:
-            self.status = f"silent: {e}"
+        out = start_output(self._callback_factory, t0, device=self.device, blocksize=self.BLOCK,
+                           attach=lambda clock: setattr(self, "_clock", clock))
+        self._stream, self._clock, self._rate = out.stream, out.clock, out.sample_rate
+        if out.stream is None:  # the session runs on, silent
+            self.status = out.status
             return False
-        try:
-            self._rate = float(sr)
-            self._clock = OutputClock(stream, sr, self.BLOCK, t0)
-            stream.start()
-        except Exception as e:  # PortAudioError on start: the session runs on, silent
-            close_stream(stream)
-            self._clock = None
-            self.status = f"silent: cannot start audio output ({e})"
-            return False
-        self._stream = stream
-        self.status = f"{self.sounds.value} on {name} at {sr:g} Hz"
+        self.status = f"{self.sounds.value} on {out.name} at {out.sample_rate:g} Hz"
         return True
 
     def wait_ready(self, timeout_s: float | None = None) -> bool:
