@@ -64,7 +64,7 @@ def record_tempo(name: str, *, repeats: int = 3) -> Path:
     tm = tempo.preset_tempo_map(p, repeats=repeats)
     doc = json.loads(p.path.read_text())
     doc["tempo"] = tempo.coverage_record(tm)
-    p.path.write_text(json.dumps(doc, indent=1) + "\n")
+    p.path.write_text(json.dumps(doc, indent=1, ensure_ascii=False) + "\n")  # as written: "§" stays "§"
     return p.path
 
 

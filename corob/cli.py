@@ -426,7 +426,7 @@ def _report_default(folder) -> int:
     """Apply the default rule to the presets (writing ``folder/DEFAULT``) and say which won."""
     from corob import presets
 
-    print(f"default preset (upright, keeps its gait, best mean Q): {presets.write_default(folder)}")
+    print(f"default preset (upright, keeps its gait; the most tempos covered, then mean Q): {presets.write_default(folder)}")
     return 0
 
 

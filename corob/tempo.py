@@ -419,7 +419,7 @@ def plot_tempo_map(maps, path, *, title: str | None = None):
             bot.set_xticks(ticks)
             bot.set_xticklabels([str(t) for t in ticks])
             bot.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
-        top.legend(loc="lower left", fontsize=8, framealpha=0.9)
+        top.legend(loc="best", fontsize=7.5, framealpha=0.85)
         bot.grid(alpha=0.3)
         top.grid(alpha=0.3)
     handles = [plt.Line2D([], [], marker="o", ls="", color=c, markeredgecolor="k", label=nm)
@@ -430,7 +430,7 @@ def plot_tempo_map(maps, path, *, title: str | None = None):
                  y=0.99, fontsize=11)
     fig.legend(handles=handles, loc="upper center", ncol=min(len(handles), 10), fontsize=8, frameon=False,
                bbox_to_anchor=(0.5, 0.955), title="locked at n:m (n gait cycles per m beats)", title_fontsize=8)
-    fig.tight_layout(rect=(0, 0, 1, 0.86))
+    fig.tight_layout(rect=(0, 0, 1, 0.89))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

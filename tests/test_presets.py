@@ -256,4 +256,6 @@ def test_a_presets_recorded_tempo_map_never_drifts(name, bodies):
     for t in picks:
         tm = tempo.preset_tempo_map(p, tempos=[tempo.Tempo(t["range"], t["value"], t["period_steps"])], repeats=1,
                                     body=bodies[p.body])
-        assert tm.points[0].q == t["Q_runs"][0] and tm.points[0].height == t["H_runs"][0], (name, t["value"])
+        # Q exactly; H to the last bits (a mean over the run, whose summation order is not part of the model).
+        assert tm.points[0].q == t["Q_runs"][0], (name, t["value"])
+        assert tm.points[0].height == pytest.approx(t["H_runs"][0], abs=1e-9), (name, t["value"])
