@@ -336,3 +336,23 @@ def test_errors_that_name_an_option_or_a_package_to_install_are_user_errors():
                 if "pip install" in text or re.search(r"[\"'{ ]--[a-z]", text):
                     bad.append(f"{p.relative_to(ROOT)}:{node.lineno}: {text[:90]}")
     assert not bad, "\n".join(bad)
+
+
+def test_the_packaging_is_a_simple_layout_with_every_data_folder_declared():
+    """What keeps ``pip install -e .`` silent: each package at its own path from the root (setuptools then
+    writes a plain .pth, no import hook and no warning about it), and every folder of files inside a
+    package listed as a package, its files as package data (else setuptools warns that it installs
+    a folder "as data")."""
+    tomllib = pytest.importorskip("tomllib")
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert cfg["package-dir"] == {"": "."}
+    packages = set(cfg["packages"])
+    for pkg in packages:
+        assert (ROOT / pkg.replace(".", "/")).is_dir(), pkg
+    for top in {p.split(".")[0] for p in packages}:
+        for folder in (ROOT / top).rglob("*"):
+            if folder.is_dir() and "__pycache__" not in folder.parts and any(f.is_file() for f in folder.iterdir()):
+                dotted = ".".join(folder.relative_to(ROOT).parts)
+                assert dotted in packages, f"{dotted} holds files but is not listed in [tool.setuptools] packages"
+    for pkg, globs in cfg["package-data"].items():
+        assert pkg in packages and all("/" not in g for g in globs), (pkg, globs)
