@@ -13,8 +13,10 @@ the live scores on their worker thread), the presets m1 and m3 in turn, coupled 
 
 Real time means the frame's 99th percentile fits the window's margin (``app.session.DISPLAY_MARGIN_S``,
 30 ms): the window and the speaker trail the session clock by one decision plus that margin, so a
-frame slower than it shows late.  The largest N that meets it is reported.  The machine's load is
-printed too: the numbers are only as good as the cores were free.
+frame slower than it shows late.  The largest N up to which every N meets it is reported.  The
+machine's load is printed too: the numbers are only as good as the cores were free (on the 2-core
+development machine, with two evolutions running, the load was 9-11 and the 99th percentiles are
+the scheduler's more than corob's).
 """
 
 from __future__ import annotations
@@ -89,10 +91,12 @@ def main():
           f"wall clock; Rerun {'on' if args.rrd else 'off'}")
     print(f"{'N':>3} {'compute median':>15} {'compute p99':>12} {'frame median':>13} {'frame p99':>10}  real time")
     largest = None
+    failed = False
     for n in range(2, args.max_robots + 1):
         r = measure(n, args.seconds, args.rrd)
         ok = r["frame_p99_ms"] < 1000 * DISPLAY_MARGIN_S
-        if ok:
+        failed = failed or not ok
+        if ok and not failed:  # the largest N up to which every N kept real time
             largest = n
         print(f"{n:>3} {r['compute_median_ms']:>12.2f} ms {r['compute_p99_ms']:>9.2f} ms {r['frame_median_ms']:>10.2f} ms "
               f"{r['frame_p99_ms']:>7.2f} ms  {'yes' if ok else 'no'}", flush=True)
