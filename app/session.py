@@ -323,8 +323,8 @@ class Session:
                 if not self.sound.wait_ready():
                     self.event(f"sound: the output's timing never settled; {self.sound.status}", "WARN")
         self._t0 = time.perf_counter()
-        if self.sound is not None and self.sound._clock is not None:
-            self.sound.shift(self._t0 - self.sound._clock.t0)
+        if self.sound is not None:
+            self.sound.set_zero(self._t0)
         if self.source is not None:
             if self.realtime:
                 self.source.start(self._t0)
