@@ -9,7 +9,8 @@ they produce.  Here each robot is a :class:`corob.robot.Robot` on its own
    any), at the CPG steps they fall in;
 2. each robot runs its 0.1 s decision, the :class:`~corob.body.StepRecorder` noting the feet
    after every physics step (5 ms);
-3. the touchdowns of the counted feet (:class:`Coupling`, ``feet``) become onsets for the
+3. the footsteps (:class:`corob.body.Footsteps`: a landing after ``MIN_AIR_S`` in the air) of the
+   counted feet (:class:`Coupling`, ``feet``) become onsets for the
    robots that hear this one, ``DECISION_S + delay_s`` after they happened.
 
 Latency, stated: a touchdown in decision j is known only once decision j has been computed,
@@ -45,7 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from corob import analysis, units
-from corob.body import LIMBS, StepRecorder, build_mjcf, touchdowns
+from corob.body import LIMBS, Footsteps, StepRecorder, build_mjcf
 from corob.errors import UserError
 
 __all__ = [
@@ -69,16 +70,12 @@ __all__ = [
     "cycles_to_lock",
     "Scene",
     "LATENCY_S",
-    "MIN_AIR_S",
 ]
 
 #: How robots hear each other: every robot every other one, or each its two neighbours on a ring.
 TOPOLOGIES = ("all", "ring")
 #: Which touchdowns are heard: every foot, or one named foot (one impulse per gait cycle).
 FEET = ("all",) + LIMBS
-#: A touchdown counts only after the foot was this long in the air: a stance foot that chatters
-#: (lifts for a step or two and lands again, common in fast gaits) is not a new footstep.
-MIN_AIR_S = 0.04
 #: The coupling's own latency: a touchdown is heard one decision after it happened (see above).
 LATENCY_S = units.DECISION_S
 
@@ -94,9 +91,10 @@ class Coupling:
     leader); ``coupled``: False makes every robot deaf to the others (a person is still heard);
     ``refractory_s``: a robot hears at most one footstep per this interval, later ones merging
     into the first (a person's taps are not thinned).  Two robots are not affected by it (one foot's steps come 0.23 s or
-    more apart), but a robot hearing three others out of step would otherwise get three impulses a
-    cycle and speed up (measured: four identical m3s all-to-all at strength 0.5 reach nm_index 0.09
-    without it, 0.93 with 0.2 s; m1, m3, m1, m3 on a ring 0.36 and 0.97).
+    more apart), but a robot hearing several others out of step would otherwise get several impulses
+    a cycle and speed up (measured, m1, m3, m1, m3 on a ring at strength 0.5, from three sets of
+    starting phases: weakest pair's nm_index 0.10-0.71 without it, 0.95-0.97 with 0.2 s).  All-to-all
+    groups stay hard: four m3s lock from some starting phases (0.93, 0.99) and not from others (0.10).
     """
 
     strength: float = 0.5
@@ -197,25 +195,6 @@ class _Heard:
         return used
 
 
-def _landings(contacts: np.ndarray, before: np.ndarray, air: np.ndarray, min_air: int):
-    """Footsteps in one decision's contact rows (n, 4): touchdowns (:func:`corob.body.touchdowns`)
-    of feet that were at least ``min_air`` physics steps in the air.  ``air`` (4,) int, the steps
-    each foot has been in the air before the first row, is updated in place.  Returns (step, leg)."""
-    step, leg = touchdowns(contacts, before)
-    keep = np.ones(step.size, dtype=bool)
-    if step.size:
-        c = np.asarray(contacts, dtype=bool)
-        for n, (k, g) in enumerate(zip(step, leg)):
-            lifted = np.flatnonzero(c[:k, g])  # the last contact before this landing, in this decision
-            gap = k - 1 - lifted[-1] if lifted.size else k + air[g]
-            keep[n] = gap >= min_air
-    c = np.asarray(contacts, dtype=bool)
-    for g in range(4):
-        down = np.flatnonzero(c[:, g])
-        air[g] = c.shape[0] - 1 - down[-1] if down.size else air[g] + c.shape[0]
-    return step[keep], leg[keep]
-
-
 @dataclass
 class EnsembleFrame:
     """One decision of every robot.  Robots index the first axis."""
@@ -258,12 +237,12 @@ class Ensemble:
         self.hears = hearing(len(self.robots), coupling)
         self.record_steps = record_steps
         self._rec = [StepRecorder(r.body) for r in self.robots]
-        self._feet = [np.zeros(4, dtype=bool) for _ in self.robots]
         self._heard = [_Heard(coupling.refractory_s) for _ in self.robots]
         self._tr_u = [np.empty((units.STEPS_PER_DECISION, 12, 1)) for _ in self.robots]
         self._mask = coupling.foot_mask
-        self._min_air = int(round(MIN_AIR_S / self.robots[0].body.timestep_s)) if self.robots else 1
-        self._air = [np.zeros(4, dtype=int) for _ in self.robots]
+        # What counts as a footstep: corob.body's one rule (a landing after MIN_AIR_S in the air), as
+        # the window and the sound count them.
+        self._steps = [Footsteps(r.body.timestep_s) for r in self.robots]
         self.frame_index = 0
 
     @property
@@ -279,8 +258,8 @@ class Ensemble:
             r.reset(int(s), burn_in_i_dc=i_dc, theta_c=theta_c)
             if self.time_scales is not None and r.adaptive is None:
                 r.time_scale = self.time_scales[k]
-        self._feet = [r.body.foot_contacts() for r in self.robots]
-        self._air = [np.where(f, 0, self._min_air) for f in self._feet]
+        for fs, r in zip(self._steps, self.robots):
+            fs.reset(r.body.foot_contacts())
         self._heard = [_Heard(self.coupling.refractory_s) for _ in self.robots]
         self.frame_index = 0
 
@@ -305,9 +284,7 @@ class Ensemble:
             rec.clear()
             robot.frame(i_dc, theta_c, stim[i] if robot.has_filter else None, tr_u=self._tr_u[i],
                         observer=rec, observe_every=1)
-            k, leg = _landings(rec.contacts[:rec.n], self._feet[i], self._air[i], self._min_air)
-            if rec.n:
-                self._feet[i] = rec.contacts[rec.n - 1].copy()
+            k, leg = self._steps[i].update(rec.contacts[:rec.n])
             dt = robot.body.timestep_s
             steps_at.append([(t_frame + float(s) * dt, int(g)) for s, g in zip(k, leg)])
             u[i] = self._tr_u[i][:, :, 0].reshape(spd, 4, 3)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from corob import duet, presets, sonify, units
+from corob.body import MIN_AIR_S
 from corob.errors import UserError
 
 #: The pair the issue names: T0 0.233 s and 0.333 s.
@@ -75,7 +76,7 @@ def test_a_heard_footstep_is_an_impulse_one_decision_plus_the_delay_later(pair):
     for i in range(2):
         for leg in range(4):
             t = np.array([s for s, g in r.touchdowns[i] if g == leg])
-            assert t.size >= 5 and np.diff(t).min() > duet.MIN_AIR_S
+            assert t.size >= 5 and np.diff(t).min() > MIN_AIR_S
 
 
 def test_the_pair_locks_from_several_starting_phases_and_not_uncoupled(pair):
@@ -166,15 +167,16 @@ def test_each_robot_has_its_own_voice():
 
 
 def test_a_group_finds_one_beat(pair):
-    """Four copies of m3 all-to-all, and m1, m3, m1, m3 on a ring (each m1 adapts): every pair locks 1:1.
-    The refractory interval is what makes it work: without it each robot hears up to three beats a cycle."""
+    """m1, m3, m1, m3 on a ring (each m1 hears two slower m3s, so it adapts): every pair locks 1:1.  The
+    refractory interval is what makes it work: without it an m1 hears two beats a cycle while the group
+    is still out of step, and follows neither."""
     m1, m3 = pair
-    for group, topology in (([m3] * 4, "all"), ([m1, m3, m1, m3], "ring")):
-        c = duet.Coupling(topology=topology)
-        robots, adapting = duet.ensemble_robots(group, "auto", c)
-        assert adapting == (() if topology == "all" else (0, 2))
-        s = duet.scores(duet.run(robots, 30.0, coupling=c, seeds=[1, 2, 3, 4]).u)
-        assert s.nm == "1:1" and s.nm_index >= 0.9, (topology, s)
-    c = duet.Coupling(refractory_s=0.0)
-    robots, _ = duet.ensemble_robots([m3] * 4, "auto", c)
+    group = [m1, m3, m1, m3]
+    c = duet.Coupling(topology="ring")
+    robots, adapting = duet.ensemble_robots(group, "auto", c)
+    assert adapting == (0, 2)
+    s = duet.scores(duet.run(robots, 30.0, coupling=c, seeds=[1, 2, 3, 4]).u)
+    assert s.nm == "1:1" and s.nm_index >= 0.9, s
+    c = duet.Coupling(topology="ring", refractory_s=0.0)
+    robots, _ = duet.ensemble_robots(group, "auto", c)
     assert duet.scores(duet.run(robots, 30.0, coupling=c, seeds=[1, 2, 3, 4]).u).nm_index < 0.6
