@@ -361,9 +361,10 @@ def adaptive_robots(natural_periods_s, which="auto", hears=None) -> tuple:
     hear all), ``"none"``, ``"all"``, or an iterable of robot indices.  Why auto is the default: a filter pulls its CPG to slower beats
     far more easily than to faster ones (every preset's filter fails at beats a little faster
     than its own rhythm, :mod:`corob.adaptive`), so two fixed CPGs with natural periods 0.233 and
-    0.333 s never meet (measured: nm_index 0.05-0.3 at every coupling 0.5-1.5 and delay 0-0.16 s,
-    one foot or all four); with the faster one adapting they lock 1:1 (nm_index 0.95-1.0 over
-    five seeds at coupling 0.5).  Both adapting chase each other and do not lock.
+    0.333 s never lock (measured over 40 s, second half: nm_index mostly 0.1-0.3, at most 0.72, at
+    every coupling 0.5-1.5 and delay 0-0.16 s, one foot or all four); with the faster one adapting
+    they lock 1:1 (nm_index 0.95-1.0 over six seeds at coupling 0.5).  Both adapting chase each
+    other and do not lock.
     """
     periods = [float(p) if p else 0.0 for p in natural_periods_s]
     n = len(periods)
