@@ -81,6 +81,8 @@ def add_parser(sub) -> None:
     p.add_argument("--video", default=None, metavar="FILE",
                    help="film the run instead (headless, an .mp4 with the footsteps' sound; needs MUJOCO_GL=egl "
                         "or osmesa on a machine without a display)")
+    p.add_argument("--video-size", type=_size, default=(960, 544), metavar="WxH",
+                   help="the film's frame size in pixels (default 960x544)")
     p.add_argument("--deaf", default=None, metavar="ROBOTS",
                    help="robots that hear no other robot (letters, e.g. A): a leader the others follow")
     p.add_argument("--adaptive", default="auto", metavar="WHICH",
@@ -103,6 +105,23 @@ def add_parser(sub) -> None:
     p.add_argument("--theta-c", type=checks.THETA_C, default=0.0)
     p.add_argument("--seed", type=checks.SEED, default=111, help="robot i is seeded seed + 7 i (different starting phases)")
     p.set_defaults(func=run)
+
+
+def _size(text: str) -> tuple[int, int]:
+    """``WxH`` pixels, each 16-4096 (``--video-size``)."""
+    import argparse
+
+    w, sep, h = str(text).lower().partition("x")
+    try:
+        size = (checks.PIXELS.check(int(w), "width"), checks.PIXELS.check(int(h), "height"))
+    except (ValueError, UserError):
+        size = None
+    if not sep or size is None:
+        raise argparse.ArgumentTypeError(f"must be WxH pixels, each 16-4096 (e.g. 960x544), got {text!r}")
+    return size
+
+
+_size.__name__ = "size"
 
 
 def _seeds(seed: int, n: int) -> list[int]:
@@ -440,7 +459,7 @@ def _film(args, chosen, coupling, adaptive) -> int:
     print(f"corob duet: filming {duration:g} s into {args.video} (coupled from {args.couple_at:g} s)", file=sys.stderr)
     out, summary = duet_video.record_duet(chosen, args.video, seconds=duration, couple_at_s=args.couple_at,
                                           coupling=coupling, adaptive=adaptive, seeds=_seeds(args.seed, len(chosen)),
-                                          i_dc=args.i_dc)
+                                          i_dc=args.i_dc, width=args.video_size[0], height=args.video_size[1])
     print(f"corob duet: wrote {out}: before coupling n:m {summary['nm_before'] or '-'} index "
           f"{summary['nm_index_before']:.2f}; coupled, second half n:m {summary['nm_after']} index "
           f"{summary['nm_index_after']:.2f}", file=sys.stderr)

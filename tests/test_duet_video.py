@@ -1,48 +1,43 @@
-"""A duet's film from its decoded frames and sound: the MP4 has the frames asked for, both robots'
-landings flashed, and an AAC track whose knocks are the footsteps of both voices."""
+"""A duet's film from its decoded frames and sound (``corob duet --video``, in a subprocess so that
+MuJoCo loads the offscreen GL backend whatever the tests before it loaded): the MP4 has the frames
+asked for, it moves, and its AAC track holds the knocks of both robots' voices."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
+import sys
+import wave
 
 import numpy as np
 import pytest
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 iio = pytest.importorskip("imageio.v3")
 imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
 
-from corob import duet, duet_video, presets, sonify  # noqa: E402
-from corob.errors import UserError  # noqa: E402
+from corob import sonify  # noqa: E402
 
 
-def _egl_ok():
-    try:
-        from corob.body import Body, make_renderer
-
-        r, _ = make_renderer(Body(), 32, 32)
-        r.close()
-        return True
-    except Exception:
-        return False
-
-
-pytestmark = pytest.mark.skipif(not _egl_ok(), reason="no offscreen GL (MUJOCO_GL=egl or osmesa)")
+def _film(tmp_path, *args):
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL") or "egl"}
+    return subprocess.run([sys.executable, "-m", "app.cli", "duet", "--headless", *args], env=env,
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
 
 
 def test_a_short_film_has_its_frames_and_both_voices(tmp_path):
-    pair = [presets.load("cpg-normal-seeded-m1"), presets.load("cpg-normal-seeded-m3")]
-    out, summary = duet_video.record_duet(pair, tmp_path / "duet.mp4", seconds=2.0, couple_at_s=1.0, fps=20,
-                                          width=160, height=96)
+    out = tmp_path / "duet.mp4"
+    p = _film(tmp_path, "--video", str(out), "--duration", "2", "--couple-at", "1", "--video-size", "160x96", "--json")
+    if p.returncode == 2 and "renderer" in p.stderr:
+        pytest.skip(f"no offscreen GL: {p.stderr.strip().splitlines()[-1]}")
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout.strip().splitlines()[-1])
     frames = np.stack(list(iio.imiter(out)))
-    assert frames.shape[0] == 40 and frames.shape[1:] == (96, 160, 3)
+    assert frames.shape == (50, 96, 160, 3)  # 2 s at 25 frames a second
     assert np.abs(np.diff(frames.astype(int), axis=0)).mean() > 0.1  # it moves
     wav = tmp_path / "sound.wav"
     subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-i", str(out), "-vn", "-ac", "1",
                     "-ar", str(sonify.SAMPLE_RATE), str(wav)], check=True)
-    import wave
-
     with wave.open(str(wav)) as w:
         x = np.frombuffer(w.readframes(w.getnframes()), dtype="<i2").astype(float) / 32767
     assert x.size == pytest.approx(2.0 * sonify.SAMPLE_RATE, rel=0.05)
@@ -55,13 +50,14 @@ def test_a_short_film_has_its_frames_and_both_voices(tmp_path):
     assert a > 5 * quiet and b > 5 * quiet
 
 
-def test_the_film_refuses_bad_requests_before_simulating(tmp_path):
-    pair = [presets.load("cpg-normal-seeded-m1"), presets.load("cpg-normal-seeded-m3")]
-    with pytest.raises(UserError, match="mp4"):
-        duet_video.record_duet(pair, tmp_path / "duet.gif", seconds=2.0)
-    with pytest.raises(UserError, match="couple_at_s"):
-        duet_video.record_duet(pair, tmp_path / "duet.mp4", seconds=2.0, couple_at_s=3.0)
-    with pytest.raises(UserError, match="two presets"):
-        duet_video.record_duet(pair[:1], tmp_path / "duet.mp4", seconds=2.0)
+@pytest.mark.parametrize("args, words", [
+    (["--video", "duet.gif"], "mp4"),
+    (["--video", "duet.mp4", "--couple-at", "3", "--duration", "2"], "--couple-at"),
+    (["--video", "duet.mp4", "--video-size", "10x10"], "--video-size"),
+    (["--video", "duet.mp4", "--input", "metronome:120"], "--input"),
+])
+def test_the_film_refuses_bad_requests_before_simulating(tmp_path, args, words):
+    p = _film(tmp_path, *args)
+    assert p.returncode == 2, p.stderr
+    assert words in p.stderr.strip().splitlines()[-1] and "Traceback" not in p.stderr
     assert not list(tmp_path.iterdir())
-    assert duet.LATENCY_S == 0.1
