@@ -21,7 +21,7 @@ LAYERS = [
     ("model", {"genome", "neuron", "filter", "cpg", "stimulus", "reference"}),
     ("paper data", {"paperdata"}),
     ("measures", {"analysis", "disembodied"}),
-    ("simulation", {"body", "robot", "evaluate", "video", "adaptive", "tempo", "sonify", "duet"}),
+    ("simulation", {"body", "robot", "evaluate", "video", "adaptive", "tempo", "sonify", "duet", "duet_video"}),
     ("store", {"presets"}),
     ("evolution", {"evolve", "champions"}),
     ("paper analyses", {"paperstats"}),
@@ -30,9 +30,8 @@ LAYERS = [
 
 
 #: Known departures, each to be removed when fixed (the tests fail if one is fixed and still listed):
-#: a new module (corob/duet.py) reaching into body.py, and the preset store still holding the
-#: pipelines that build presets by evolution.
-KNOWN_PRIVATE = {"corob/duet.py: from corob.body import _look_at_xyaxes"}
+#: the preset store still holding the pipelines that build presets by evolution.
+KNOWN_PRIVATE: set = set()
 KNOWN_UPWARD: set = set()
 
 
