@@ -81,13 +81,20 @@ def test_the_wav_has_both_voices(short_run):
     (["--robots", "1"], "--robots"),
     (["--preset", "no-such-preset"], "no-such-preset"),
     (["--input", "keyboard"], "needs real time"),
+    (["--adaptive", "Q"], "--adaptive 'Q'"),
 ])
-def test_bad_options_are_one_line_errors(args, words, tmp_path):
-    p = _duet("--duration", "1", "--rrd", str(tmp_path / "x.rrd"), *args, timeout=120)
-    assert p.returncode == 2, p.stderr
-    lines = [ln for ln in p.stderr.strip().splitlines() if ln.strip()]
+def test_bad_options_are_one_line_errors(args, words, tmp_path, capsys):
+    from app.cli import main
+
+    try:
+        rc = main(["duet", "--headless", "--duration", "1", "--rrd", str(tmp_path / "x.rrd"), *args])
+    except SystemExit as e:  # argparse's own refusals
+        rc = e.code
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     assert words in lines[-1] and len(lines) <= 3
-    assert "Traceback" not in p.stderr
+    assert "Traceback" not in err and not (tmp_path / "x.rrd").exists()
 
 
 @pytest.mark.skipif(__import__("shutil").which("Xvfb") is None, reason="needs Xvfb (apt install xvfb)")

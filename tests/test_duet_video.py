@@ -56,8 +56,16 @@ def test_a_short_film_has_its_frames_and_both_voices(tmp_path):
     (["--video", "duet.mp4", "--video-size", "10x10"], "--video-size"),
     (["--video", "duet.mp4", "--input", "metronome:120"], "--input"),
 ])
-def test_the_film_refuses_bad_requests_before_simulating(tmp_path, args, words):
-    p = _film(tmp_path, *args)
-    assert p.returncode == 2, p.stderr
-    assert words in p.stderr.strip().splitlines()[-1] and "Traceback" not in p.stderr
+def test_the_film_refuses_bad_requests_before_simulating(tmp_path, args, words, capsys, monkeypatch):
+    from app.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MUJOCO_GL", os.environ.get("MUJOCO_GL") or "egl")  # --video sets it; restored after
+    try:
+        rc = main(["duet", "--headless", *args])
+    except SystemExit as e:  # argparse's own refusals
+        rc = e.code
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert words in err.strip().splitlines()[-1] and "Traceback" not in err
     assert not list(tmp_path.iterdir())
