@@ -94,8 +94,10 @@ def record_duet(presets, out, *, seconds: float = 30.0, couple_at_s: float = 8.0
         raise UserError(f"fps must divide {steps_per_s} (physics steps per second), got {fps}")
     per_frame = steps_per_s // fps
     frames_total = int(round(seconds / units.DECISION_S))
-    from PIL import ImageFont
-
+    try:
+        from PIL import ImageFont
+    except ImportError:
+        raise SetupError("a duet's film needs Pillow (with imageio): pip install 'corob[render]'") from None
     font = ImageFont.load_default(size=max(12, height // 30))
     names = [f"{chr(65 + i)} {p.name} (T0 {p.t0_s:.3f} s{', adaptive' if i in adapting else ''})"
              for i, p in enumerate(presets)]
