@@ -15,7 +15,11 @@ Two layers:
 * :func:`run_batch` -- a population of networks with different genomes stepped by one
   compiled kernel, vectorised across the population (the evolution engine's path).
 
-Both run one compiled kernel (``_run``), which works in place on a network-innermost layout,
+And for the robot, :class:`Controller` -- the CPG side of one 0.1 s decision: the body's tilt,
+the drive, theta_C and the decision's impulses in; the leg and knee targets and the per-step
+traces (u, the filter output, the low-pass) out (docs/model.md §2.2-2.4).
+
+All run one compiled kernel (``_run``), which works in place on a network-innermost layout,
 u of shape (12, B), so that LLVM vectorises across networks.
 """
 
