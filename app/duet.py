@@ -211,8 +211,8 @@ class DuetSession:
             if not self.sound.wait_ready():
                 self.event(f"sound: the output's timing never settled; {self.sound.status}", "WARN")
         self._t0 = time.perf_counter()
-        if self.sound is not None and self.sound._clock is not None:
-            self.sound.shift(self._t0 - self.sound._clock.t0)
+        if self.sound is not None:
+            self.sound.set_zero(self._t0)
         if self.source is not None:
             if self.realtime:
                 self.source.start(self._t0)
@@ -222,7 +222,9 @@ class DuetSession:
                 if offline is None:
                     self.queue.push(self.source.offline(self.duration_s or 60.0))
         latency = float(getattr(self.source, "latency_s", 0.0) or 0.0)
-        self.display_delay_s = units.DECISION_S + latency + DISPLAY_MARGIN_S
+        # As app.session: the speaker fills its blocks ahead (its lead), so sound and window trail by that too.
+        lead = self.sound.ahead_s() if self.sound is not None and self.sound.active else 0.0
+        self.display_delay_s = units.DECISION_S + latency + lead + DISPLAY_MARGIN_S
         if self.sound is not None:
             self.sound.delay_s = self.display_delay_s
         for s in self.sinks:
@@ -558,8 +560,8 @@ def run(args) -> int:
             # From in front, a little to the side: the robots side by side rather than one behind the other.
             viewer.handle.cam.azimuth = 200.0
             viewer.handle.cam.distance = 2.2 + 0.5 * n
+        # No lock: the window plays back its own MjData, the robots' physics never waits for it.
         session.sinks.append(viewer)
-        session.lock = viewer.lock
         session.stop_when = lambda: not viewer.running
     elif args.realtime and text == "keyboard":
         from .keyboard import KeyboardInputError, TerminalTaps
@@ -588,6 +590,8 @@ def run(args) -> int:
             write_wav(wav, mix(session.sound_events, t_end + 0.1,
                                sounds=sounds if sounds is not SoundSet.OFF else SoundSet.BOTH))
             print(f"corob duet: wrote {wav} ({t_end:.1f} s)", file=sys.stderr)
+    if speaker is not None:
+        print(f"corob duet: sound {speaker.summary()}", file=sys.stderr)
     ct = session.compute_times
     u = session.u
     final = duet.scores(u) if u.shape[1] >= units.s_to_steps(4.0) else None

@@ -562,6 +562,8 @@ class Scene:
         centre.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.001, 0, 0], contype=0, conaffinity=0,
                         group=3, mass=1e-6, rgba=[0, 0, 0, 0])
         # From in front and a little to the right, so the robots stand side by side in the picture.
+        centre.add_light(name="spot", mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM, pos=[0, 0, 2.5], dir=[0, 0, -1],
+                         diffuse=[0.7, 0.7, 0.7], cutoff=70, exponent=1, castshadow=True)
         cam = np.array([1.3 + 0.3 * self.n, -0.7, 0.6])
         look = -cam / np.linalg.norm(cam)
         right = np.cross(look, [0.0, 0.0, 1.0])
@@ -572,6 +574,9 @@ class Scene:
             child = mujoco.MjSpec.from_string(build_mjcf(b.morphology))
             child.delete(child.geom("floor"))
             child.delete(child.light("fill"))
+            # One shadow-casting light for the scene (the centre's), not one per robot: each shadow
+            # is a render pass, and a software-GL window rendering N of them starves the sound.
+            child.delete(child.light("spot"))
             for k in list(child.keys):
                 child.delete(k)
             frame = parent.worldbody.add_frame()
