@@ -127,6 +127,9 @@ class Viewer:
         self._overlay_lock = threading.Lock()
         self._overlay_thread = None
         self.overlays = 0  # overlay (texts and figures) updates handed to the window
+        # Until the session's clock starts (the sound output settling, the CPG's burn-in) say so.
+        self.handle.set_texts([(mujoco.mjtFontScale.mjFONTSCALE_150, mujoco.mjtGridPos.mjGRID_TOPLEFT,
+                                "corob", "starting...")])
 
     # -- keys ----------------------------------------------------------------------------
 
