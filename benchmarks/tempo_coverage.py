@@ -82,11 +82,11 @@ def main(argv=None) -> int:
         for r in rows:
             print(json.dumps(r))
         return 0
-    print(f"{'preset':24} {'body':6} {'mode':13} {'0.5-2.0 x T0':>12} {'60-200 BPM':>10} {'median lock':>11} "
+    print(f"{'preset':30} {'body':6} {'mode':13} {'0.5-2.0 x T0':>12} {'60-200 BPM':>10} {'median lock':>11} "
           f"{'mean Q':>6} {'wall s':>6}")
     for r in rows:
         mlb = "-" if r["median_lock_beats"] is None else f"{r['median_lock_beats']:.1f} beats"
-        print(f"{r['preset']:24} {r['body']:6} {r['mode']:13} {r['coverage_ratio']:12.0%} {r['coverage_bpm']:10.0%} "
+        print(f"{r['preset']:30} {r['body']:6} {r['mode']:13} {r['coverage_ratio']:12.0%} {r['coverage_bpm']:10.0%} "
               f"{mlb:>11} {r['mean_Q']:6.3f} {r['wall_s']:6.0f}")
     return 0
 
