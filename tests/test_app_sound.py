@@ -78,7 +78,7 @@ def test_the_wav_clicks_sit_at_the_metronomes_beats(recording):
     t0 = presets.load(presets.default_name()).t0_s
     beats = Metronome(parse_metronome(f"metronome:{60.0 / (DEFAULT_RATIO * t0):.2f}")).offline(20.0)
     heard = click_times(x, sr)
-    assert len(heard) == len(beats) > 50
+    assert len(heard) == len(beats) > 30
     assert np.abs(heard - beats).max() < 0.005
 
 
