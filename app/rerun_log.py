@@ -113,9 +113,9 @@ class RerunLogger:
         self._t_step = None
         # Per-CPG-step columns are sent every few decisions, not every one: each send_columns call
         # keeps ~1.6 kB inside rerun-sdk 0.41 for good (about 200 MB an hour at one call per entity
-        # and decision; benchmarks/memory.py), batches of 10 keep an hour's growth to a few MB.
-        # A spawned viewer gets them every 0.5 s; a file only at the end matters.
-        self.columns_every = 5 if spawn else 10
+        # and decision; benchmarks/memory.py); batches of 50 (5 s) keep an hour's growth to a few MB.
+        # A spawned viewer gets them every 0.5 s; for a file only the finished recording matters.
+        self.columns_every = 5 if spawn else 50
         self._cols: list = []
 
     # -- static ---------------------------------------------------------------------------
