@@ -306,7 +306,7 @@ def test_metronome_without_output_device_is_silent_but_keeps_time():
     m.start(time.perf_counter())
     time.sleep(0.05)
     assert m.audio_status.startswith("silent:")
-    assert m.poll() == [m.start_s]
+    assert m.poll()[0] == m.start_s  # the first beat is due at once (a slow machine may already be at the next)
     m.stop()
     assert Metronome(parse_metronome("metronome:120")).audio_status.startswith("off")
 

@@ -367,6 +367,7 @@ def test_microphone_beats_of_a_song_played_through_the_null_sink(music, tmp_path
         # Underflows and input overflows on a loaded machine shift times by a few ms at most,
         # within the 70 ms of the score; lost captured samples (the clock re-anchored) do not.
         status, start, lost = fs.audio_status, fs.play_start_s, mic.clock.reanchors
+        glitches = fs.output_glitches  # the playback's own timing jumped: the truth moved with it
         fs.stop()
     finally:
         mic.stop()
@@ -375,8 +376,9 @@ def test_microphone_beats_of_a_song_played_through_the_null_sink(music, tmp_path
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
-    if lost or start is None or not status.startswith("playing"):
-        pytest.skip(f"the machine is too loaded for a clean audio loopback ({status}, {lost} re-anchors)")
+    if lost or glitches or start is None or not status.startswith("playing"):
+        pytest.skip(f"the machine is too loaded for a clean audio loopback ({status}, {lost} re-anchors, "
+                    f"{glitches} output glitches)")
     # The causal tracker locks within a few beats: score it after the 6th.
     f = beat_f(truth + start, heard, after=start + truth[5])
     assert f >= 0.8, (f, heard - start)

@@ -26,13 +26,16 @@ W, H = 1280, 800
 
 @pytest.fixture(scope="module")
 def display():
-    disp = ":89"
-    proc = subprocess.Popen(["Xvfb", disp, "-screen", "0", f"{W}x{H}x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(1.0)
-    if proc.poll() is not None:
+    """A fresh Xvfb on a display number it picks itself (other tests hold theirs)."""
+    r, w = os.pipe()
+    proc = subprocess.Popen(["Xvfb", "-displayfd", str(w), "-screen", "0", f"{W}x{H}x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, pass_fds=(w,))
+    os.close(w)
+    with os.fdopen(r) as f:
+        number = f.readline().strip()
+    if proc.poll() is not None or not number:
         pytest.skip("Xvfb did not start")
-    yield disp
+    yield f":{number}"
     proc.terminate()
     proc.wait(5)
 
