@@ -122,9 +122,6 @@ def robot_lock(wav, beats_true, events, preset_name=None):
     """(mean PLV over limbs, n:m) of the gait events against the true beats after the 8th, in the
     headless session ``corob play --input wav --headless --events events`` runs."""
     from corob import analysis, presets, units
-    from corob.body import Body
-    from corob.robot import Robot
-
     from app.audio import FileSource
     from app.session import Session
 
@@ -142,7 +139,7 @@ def robot_lock(wav, beats_true, events, preset_name=None):
     beats_true = np.asarray(beats_true)
     src = FileSource(wav, play=False, events=events)
     sink = Collect()
-    Session(Robot(p.cpg, Body(p.body), p.filter), src, sinks=[sink], realtime=False,
+    Session(p.robot(), src, sinks=[sink], realtime=False,  # played as the preset records (adaptive mode too)
             duration_s=float(beats_true[-1]) + 0.5).run()
     u = np.concatenate(sink.u)
     t8 = float(beats_true[7])

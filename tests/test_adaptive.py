@@ -31,7 +31,8 @@ def test_the_lock_is_a_footfall_on_the_beat_within_what_the_body_walks():
     t0 = 0.25
     assert lock_period_s(0.9 * t0, t0, s) == pytest.approx(0.9 * t0)  # 1:1 at c = 0.9
     assert lock_period_s(0.5 * t0, t0, s) == pytest.approx(t0)  # too fast for 1:1: one gait cycle per 2 beats
-    assert lock_period_s(2.0 * t0, t0, s) == pytest.approx(t0)  # slow: two gait cycles a beat, at c = 1
+    assert lock_period_s(2.0 * t0, t0, s) == pytest.approx(2.0 * t0)  # slow: still a step a beat, at c = 2
+    assert lock_period_s(3.0 * t0, t0, s) == pytest.approx(1.5 * t0)  # beyond the body's 2.5: two cycles a beat
     assert lock_period_s(4.0 * t0, t0, s) == pytest.approx(2.0 * t0)  # 60 BPM on a fast trot: c = 2
     assert lock_period_s(12.0 * t0, t0, s) == pytest.approx(s.max_scale * t0)  # beyond the body: its bound
 
