@@ -143,15 +143,17 @@ def test_beats_need_a_pulse():
 @pytest.mark.slow
 def test_the_robot_steps_with_the_beat_not_the_notes(music):
     # corob play --input pop.wav --headless: the same headless session (benchmarks/onsets.py
-    # --lock measures more presets and tempi).  S5-4's natural period (0.48 s) suits a
-    # 100 bpm song; the default preset (0.23 s) steps twice per beat there.
+    # --lock measures more presets and tempi), with the default preset as corob play plays it
+    # (its adaptive time scale slows its 0.34 s gait to the 0.6 s beat: a step on every beat).
+    # S5-4, whose own period (0.48 s) suits a 100 bpm song, keeps the beat with its filter alone.
     from onsets import robot_lock
 
     cache, pieces = music
     piece = musicset.pop_groove(cache, 100.0, bars=5)  # 20 beats: 12 after the first 8
-    plv_beats, nm_beats, _, _ = robot_lock(cache / piece.wav, piece.beats_s, "beats", "S5-4")
+    for preset in (None, "S5-4"):
+        plv_beats, nm_beats, name, _ = robot_lock(cache / piece.wav, piece.beats_s, "beats", preset)
+        assert plv_beats >= 0.8 and nm_beats.startswith("1:1 "), (name, plv_beats, nm_beats)
     plv_onsets, _, _, _ = robot_lock(cache / piece.wav, piece.beats_s, "onsets", "S5-4")
-    assert plv_beats >= 0.8 and nm_beats.startswith("1:1 "), (plv_beats, nm_beats)
     assert plv_onsets < 0.5, plv_onsets  # fed every note, it does not keep the beat
 
 
