@@ -476,7 +476,7 @@ def run(args) -> int:
 
     from .play import check_wav, inner_source, make_source
     from .session import Controls
-    from .viewer import Viewer, display_available
+    from .viewer import HELP, Viewer, display_available
 
     headless = args.headless
     if not headless and not display_available():
@@ -548,6 +548,7 @@ def run(args) -> int:
     if not headless:
         try:
             viewer = Viewer(scene, on_tap=tap, on_key=on_key, show_ui=args.show_ui, texts=_texts(names),
+                            help_text=HELP.replace(" | N next preset", ""),  # a duet has no next preset
                             title_lines=[f"corob duet: {who}", how, f"input: {source.name if source else 'none'}"],
                             figures=(("heard impulses (any robot)", ["impulse", ""]),
                                      ("each robot's LH leg neuron u_A", [LETTERS[i] for i in range(min(n, 4))]),

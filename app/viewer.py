@@ -79,7 +79,7 @@ class Viewer:
     """
 
     def __init__(self, body, *, on_tap=None, on_key=None, title_lines=(), show_ui: bool = False, texts=None,
-                 figures=None):
+                 figures=None, help_text: str = HELP):
         import mujoco
         import mujoco.viewer
 
@@ -91,6 +91,7 @@ class Viewer:
         self.on_tap = on_tap
         self.on_key = on_key
         self.title_lines = list(title_lines)
+        self.help_text = help_text  # the keys this window's caller acts on
         self._last_event = ""
         self._hist = _History()
         self._hist_lock = threading.Lock()
@@ -212,7 +213,7 @@ class Viewer:
                     self.handle.set_texts([
                         (mujoco.mjtFontScale.mjFONTSCALE_150, mujoco.mjtGridPos.mjGRID_TOPLEFT, texts[0], texts[1]),
                         (mujoco.mjtFontScale.mjFONTSCALE_100, mujoco.mjtGridPos.mjGRID_BOTTOMLEFT,
-                         "\n".join(self.title_lines + [HELP]), self._last_event),
+                         "\n".join(self.title_lines + [self.help_text]), self._last_event),
                     ])
                 vp = self.handle.viewport
                 if vp is not None and vp.width > 0:

@@ -108,10 +108,11 @@ def test_the_window_shows_both_robots_moving_with_the_duet_numbers(tmp_path):
     mss = pytest.importorskip("mss")
     from scipy import ndimage
 
-    disp = ":93"
-    xvfb = subprocess.Popen(["Xvfb", disp, "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(1.0)
+    from xvfb import start_xvfb
+
+    xvfb, disp = start_xvfb(1280, 800)
+    if xvfb is None:
+        pytest.skip("Xvfb did not start")
     env = {**os.environ, "DISPLAY": disp, "MUJOCO_GL": "glfw"}
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "duet", "--sound", "off"], env=env, cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -16,11 +16,10 @@ pytestmark = pytest.mark.skipif(shutil.which("Xvfb") is None, reason="needs Xvfb
 
 @pytest.fixture(scope="module")
 def display():
-    disp = ":87"
-    proc = subprocess.Popen(["Xvfb", disp, "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(1.0)
-    if proc.poll() is not None:
+    from xvfb import start_xvfb
+
+    proc, disp = start_xvfb(1024, 768)
+    if proc is None:
         pytest.skip("Xvfb did not start")
     yield disp
     proc.terminate()

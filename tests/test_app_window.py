@@ -26,16 +26,12 @@ W, H = 1280, 800
 
 @pytest.fixture(scope="module")
 def display():
-    """A fresh Xvfb on a display number it picks itself (other tests hold theirs)."""
-    r, w = os.pipe()
-    proc = subprocess.Popen(["Xvfb", "-displayfd", str(w), "-screen", "0", f"{W}x{H}x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, pass_fds=(w,))
-    os.close(w)
-    with os.fdopen(r) as f:
-        number = f.readline().strip()
-    if proc.poll() is not None or not number:
+    from xvfb import start_xvfb
+
+    proc, disp = start_xvfb(W, H)
+    if proc is None:
         pytest.skip("Xvfb did not start")
-    yield f":{number}"
+    yield disp
     proc.terminate()
     proc.wait(5)
 
