@@ -31,17 +31,14 @@ import numpy as np
 
 from corob import units
 from corob.errors import SetupError
+# The lamp, the flashes and their colours are drawn as the videos draw them (one home: corob.video).
+from corob.video import BEAT_LIT_S, FLASH_S, LEG_RGBA, add_flash, add_lamp
 
 __all__ = ["KEYS", "HELP", "Viewer", "display_available", "BEAT_LIT_S", "FLASH_S", "LEG_RGBA"]
 
 #: GLFW key codes the viewer understands, and what they do.
 KEYS = {32: "tap", 265: "up", 264: "down", 263: "left", 262: "right", 82: "r", 80: "p", 83: "s", 78: "n"}
 HELP = "space tap | up/down I_DC | left/right theta_C | S stimulus | P pause | R reset | N next preset | Tab panels"
-#: How long the beat lamp stays lit after an impulse, and a foot's flash after it lands (s).
-BEAT_LIT_S = 0.12
-FLASH_S = 0.2
-#: Leg colours (CPG order LH, RH, LF, RF), shared by the foot flashes and the leg figure.
-LEG_RGBA = ((0.95, 0.35, 0.25, 1.0), (0.25, 0.65, 0.95, 1.0), (0.98, 0.78, 0.2, 1.0), (0.45, 0.85, 0.4, 1.0))
 #: Seconds of history in the impulse and leg figures; in the sync figure.
 FIGURE_S = 4.0
 SYNC_FIGURE_S = 30.0
@@ -267,35 +264,15 @@ class Viewer:
 
     def _draw_markers(self, lamp: bool, steps, t_show: float) -> None:
         """The beat lamp above the robot and the touchdown flashes, as the scene's user geoms."""
-        import mujoco
-
         scn = self.handle.user_scn
         scn.ngeom = 0
         d = self.data
-        base = d.xpos[self.body.base_body_id]
-        size = np.zeros(3)
-        mat = np.eye(3).ravel()
-
-        def add(kind, size_, pos, rgba):
-            if scn.ngeom >= scn.maxgeom:
-                return
-            g = scn.geoms[scn.ngeom]
-            mujoco.mjv_initGeom(g, kind, np.asarray(size_, float), np.asarray(pos, float), mat,
-                                np.asarray(rgba, np.float32))
-            g.emission = 0.9 if rgba[3] > 0.5 else 0.0
-            scn.ngeom += 1
-
         hn = self.body.morphology.height_norm_m
-        size[:] = (0.045 * hn / 0.279 + 0.01, 0, 0)
-        add(mujoco.mjtGeom.mjGEOM_SPHERE, size, base + np.array([0.0, 0.0, 1.1 * hn]),
-            (1.0, 0.92, 0.1, 1.0) if lamp else (0.35, 0.35, 0.35, 0.35))
+        add_lamp(scn, d.xpos[self.body.base_body_id], lamp, 0.045 * hn / 0.279 + 0.01, 1.1 * hn)
         feet = d.geom_xpos[self.body.foot_geom_ids]
         for t, leg in steps:
-            fade = max(0.0, 1.0 - (t_show - t) / FLASH_S)
-            r, g_, b, _ = LEG_RGBA[leg % 4]  # a scene of several robots numbers its feet 4 robot + leg
-            p = feet[leg].copy()
-            p[2] = 0.003
-            add(mujoco.mjtGeom.mjGEOM_CYLINDER, (0.03 + 0.03 * (1 - fade), 0.002, 0), p, (r, g_, b, 0.3 + 0.7 * fade))
+            # a scene of several robots numbers its feet 4 robot + leg
+            add_flash(scn, feet[leg], LEG_RGBA[leg % 4], t_show - t)
 
     def close(self) -> None:
         self._stop.set()

@@ -16,7 +16,6 @@ nothing from it).  Everything is written under temporary names and moved into pl
 from __future__ import annotations
 
 import os
-import subprocess
 import tempfile
 from pathlib import Path
 
@@ -25,28 +24,14 @@ import numpy as np
 from corob import duet, units
 from corob.errors import SetupError, UserError
 
+from corob.video import FLASH_S, LEG_RGBA, add_flash, mux_audio
+
 __all__ = ["record_duet", "mux_audio", "FLASH_S"]
 
-#: How long a landed foot's flash lasts (s), and the legs' colours (CPG order), shaded per robot.
-FLASH_S = 0.2
-_LEG_RGB = np.array([(0.95, 0.35, 0.25), (0.25, 0.65, 0.95), (0.98, 0.78, 0.2), (0.45, 0.85, 0.4)])
+#: The legs' colours (CPG order, corob.video's), shaded per robot in the film.
+_LEG_RGB = np.array([rgba[:3] for rgba in LEG_RGBA])
 #: Sliding window of the caption's n:m index (s), refreshed every second.
 _INDEX_WINDOW_S = 6.0
-
-
-def mux_audio(video: Path, wav: Path, out: Path) -> Path:
-    """``video`` (MP4) with ``wav`` as its AAC sound track, written to ``out`` (ffmpeg from imageio-ffmpeg)."""
-    try:
-        import imageio_ffmpeg
-    except ImportError:
-        raise SetupError("a video with sound needs imageio-ffmpeg: pip install 'corob[render]'") from None
-    exe = imageio_ffmpeg.get_ffmpeg_exe()
-    cmd = [exe, "-y", "-loglevel", "error", "-i", str(video), "-i", str(wav), "-map", "0:v:0", "-map", "1:a:0",
-           "-c:v", "copy", "-c:a", "aac", "-b:a", "128k", "-shortest", str(out)]
-    p = subprocess.run(cmd, capture_output=True, text=True)
-    if p.returncode != 0:
-        raise SetupError(f"ffmpeg could not add the sound track: {p.stderr.strip().splitlines()[-1:]}")
-    return out
 
 
 def _caption(frame: np.ndarray, lines, font) -> np.ndarray:
@@ -136,15 +121,9 @@ def record_duet(presets, out, *, seconds: float = 30.0, couple_at_s: float = 8.0
                 renderer.update_scene(scene.data, camera="track")
                 scn = renderer.scene
                 for t, i, leg in flashes:
-                    if t_show - FLASH_S <= t <= t_show and scn.ngeom < scn.maxgeom:
-                        fade = 1.0 - (t_show - t) / FLASH_S
-                        pos = scene.data.geom_xpos[scene.foot_geom_ids[4 * i + leg]].copy()
-                        pos[2] = 0.003
-                        rgb = _LEG_RGB[leg] * (1.0 if i % 2 == 0 else 0.6)
-                        mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_CYLINDER,
-                                            np.array([0.03 + 0.03 * (1 - fade), 0.002, 0.0]), pos, np.eye(3).ravel(),
-                                            np.array([*rgb, 0.3 + 0.7 * fade], dtype=np.float32))
-                        scn.ngeom += 1
+                    if t_show - FLASH_S <= t <= t_show:
+                        add_flash(scn, scene.data.geom_xpos[scene.foot_geom_ids[4 * i + leg]],
+                                  _LEG_RGB[leg] * (1.0 if i % 2 == 0 else 0.6), t_show - t)
                 img = renderer.render()
                 on = t_show >= couple_at_s
                 lines = [(x, (255, 255, 255, 255)) for x in names]

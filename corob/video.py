@@ -19,7 +19,8 @@ from corob.body import Body, make_renderer
 from corob.errors import SetupError, UserError
 from corob.evaluate import Schedule, rollout
 
-__all__ = ["record_video", "write_frames", "check_output", "FORMATS"]
+__all__ = ["record_video", "write_frames", "check_output", "mux_audio", "add_lamp", "add_flash", "add_geom", "FORMATS",
+           "BEAT_LIT_S", "FLASH_S", "LEG_RGBA"]
 
 FORMATS = (".mp4", ".gif", ".png")
 
@@ -88,21 +89,25 @@ def _write(frames, out: Path, fps: float, shown: Path) -> None:
         rows = [np.concatenate(tiles[r:r + cols], axis=1) for r in range(0, len(tiles), cols)]
         iio.imwrite(out, np.concatenate(rows, axis=0))
         return
+    with _open_writer(out, fps, shown) as w:
+        w.append_data(first)
+        for f in it:
+            w.append_data(f)
+
+
+def _open_writer(path: Path, fps: float, shown: Path):
+    """An imageio writer for ``path`` (.mp4 or .gif by its suffix); errors name ``shown``, the user's file."""
     try:
         import imageio.v2 as imageio
     except ImportError:
         raise SetupError("writing video needs imageio and imageio-ffmpeg: pip install 'corob[render]'") from None
     kwargs = {"fps": fps}
-    if out.suffix.lower() == ".mp4":
+    if path.suffix.lower() == ".mp4":
         kwargs.update(codec="libx264", quality=7, macro_block_size=8)
     try:
-        w = imageio.get_writer(out, **kwargs)
+        return imageio.get_writer(path, **kwargs)
     except Exception as e:  # a missing ffmpeg backend surfaces here
         raise SetupError(f"cannot write {shown}: {e}. MP4 needs imageio-ffmpeg: pip install 'corob[render]'") from e
-    with w:
-        w.append_data(first)
-        for f in it:
-            w.append_data(f)
 
 
 def record_video(genome, body: Body, schedule: Schedule, out, *, seed: int = 111, filter=None, stimulus=None,
@@ -176,17 +181,7 @@ def _record_streaming(genome, body, schedule, tmp: Path, out: Path, painter, fps
     The frame rendered after physics step ``(k + 1) per_frame`` shows time ``(k + 1) / fps``; the
     first one is written twice, so frame k of the video is the run at ``k / fps`` (picture and
     sound on one clock)."""
-    try:
-        import imageio.v2 as imageio
-    except ImportError:
-        raise SetupError("writing video needs imageio and imageio-ffmpeg: pip install 'corob[render]'") from None
-    kwargs = {"fps": fps}
-    if out.suffix.lower() == ".mp4":
-        kwargs.update(codec="libx264", quality=7, macro_block_size=8)
-    try:
-        w = imageio.get_writer(tmp, **kwargs)
-    except Exception as e:  # a missing ffmpeg backend surfaces here
-        raise SetupError(f"cannot write {out}: {e}. MP4 needs imageio-ffmpeg: pip install 'corob[render]'") from e
+    w = _open_writer(tmp, fps, out)
     count = [0]
 
     def observe(b, j):
@@ -200,11 +195,45 @@ def _record_streaming(genome, body, schedule, tmp: Path, out: Path, painter, fps
         return rollout(genome, body, schedule, observer=observe, observe_every=per_frame, **kw)
 
 
-#: How long the beat lamp stays lit after an impulse, a foot's flash after it lands (s): as the window's.
+#: How long the beat lamp stays lit after an impulse, a foot's flash after it lands (s); the
+#: window (app.viewer) and the duet's film show them the same way.
 BEAT_LIT_S = 0.12
 FLASH_S = 0.2
-#: Leg colours, CPG order LH, RH, LF, RF (the window's).
-LEG_RGB = ((242, 89, 64), (64, 166, 242), (250, 199, 51), (115, 217, 102))
+#: Leg colours, CPG order LH, RH, LF, RF, RGBA in 0..1 (the flashes, the window's figures, the strip).
+LEG_RGBA = ((0.95, 0.35, 0.25, 1.0), (0.25, 0.65, 0.95, 1.0), (0.98, 0.78, 0.2, 1.0), (0.45, 0.85, 0.4, 1.0))
+LEG_RGB = tuple(tuple(int(round(255 * c)) for c in rgba[:3]) for rgba in LEG_RGBA)  # 0..255, for the strip
+
+
+def add_geom(scn, kind, size, pos, rgba) -> None:
+    """One decoration in an ``MjvScene`` (a renderer's scene or a viewer's ``user_scn``); opaque ones glow."""
+    import mujoco
+
+    if scn.ngeom >= scn.maxgeom:
+        return
+    g = scn.geoms[scn.ngeom]
+    mujoco.mjv_initGeom(g, kind, np.asarray(size, float), np.asarray(pos, float), np.eye(3).ravel(),
+                        np.asarray(rgba, np.float32))
+    g.emission = 0.9 if rgba[3] > 0.5 else 0.0
+    scn.ngeom += 1
+
+
+def add_flash(scn, foot_pos, rgb, age_s: float) -> None:
+    """A foot's touchdown ``age_s`` ago: a disc on the floor under it, widening and fading over FLASH_S."""
+    import mujoco
+
+    fade = max(0.0, 1.0 - age_s / FLASH_S)
+    p = np.array(foot_pos, dtype=float)
+    p[2] = 0.003
+    add_geom(scn, mujoco.mjtGeom.mjGEOM_CYLINDER, (0.03 + 0.03 * (1 - fade), 0.002, 0), p,
+             (*rgb[:3], 0.3 + 0.7 * fade))
+
+
+def add_lamp(scn, base_pos, lit: bool, radius_m: float, height_m: float) -> None:
+    """The beat lamp, ``height_m`` above the robot's base: yellow and glowing when lit, a dim ball otherwise."""
+    import mujoco
+
+    add_geom(scn, mujoco.mjtGeom.mjGEOM_SPHERE, (radius_m, 0, 0), np.asarray(base_pos) + np.array([0, 0, height_m]),
+             (1.0, 0.92, 0.1, 1.0) if lit else (0.35, 0.35, 0.35, 0.35))
 #: Seconds of history the strip shows.
 STRIP_S = 4.0
 
@@ -278,35 +307,15 @@ class _Painter:
         return np.concatenate([img, self._strip(t_s)], axis=0)
 
     def _markers(self, scn, t_s: float) -> None:
-        import mujoco
-
         tr = self.track
         d = self.body.data
-        mat = np.eye(3).ravel()
-
-        def add(kind, size, pos, rgba):
-            if scn.ngeom >= scn.maxgeom:
-                return
-            g = scn.geoms[scn.ngeom]
-            mujoco.mjv_initGeom(g, kind, np.asarray(size, float), np.asarray(pos, float), mat,
-                                np.asarray(rgba, np.float32))
-            g.emission = 0.9 if rgba[3] > 0.5 else 0.0
-            scn.ngeom += 1
-
         hn = self.body.morphology.height_norm_m
         lit = bool(np.any((tr.beats <= t_s + 1e-9) & (tr.beats > t_s - BEAT_LIT_S)))
-        base = d.xpos[self.body.base_body_id]
-        add(mujoco.mjtGeom.mjGEOM_SPHERE, (0.03 * hn / 0.279 + 0.008, 0, 0), base + np.array([0, 0, 0.9 * hn]),
-            (1.0, 0.92, 0.1, 1.0) if lit else (0.35, 0.35, 0.35, 0.35))
+        add_lamp(scn, d.xpos[self.body.base_body_id], lit, 0.03 * hn / 0.279 + 0.008, 0.9 * hn)
         feet = d.geom_xpos[self.body.foot_geom_ids]
         for t, leg in tr.footsteps:
             if t_s - FLASH_S < t <= t_s + 1e-9:
-                fade = max(0.0, 1.0 - (t_s - t) / FLASH_S)
-                p = feet[leg].copy()
-                p[2] = 0.003
-                rgb = np.array(LEG_RGB[leg]) / 255.0
-                add(mujoco.mjtGeom.mjGEOM_CYLINDER, (0.03 + 0.03 * (1 - fade), 0.002, 0), p,
-                    (*rgb, 0.3 + 0.7 * fade))
+                add_flash(scn, feet[leg], LEG_RGBA[leg], t_s - t)
 
     def _strip(self, t_s: float) -> np.ndarray:
         from PIL import Image, ImageDraw
@@ -352,27 +361,32 @@ def _font(size: int):
         return ImageFont.load_default()
 
 
-def _mux_sound(video: Path, track: "_Track", duration_s: float) -> None:
-    """Put the run's sound (clicks at the impulses, footsteps) into ``video`` as its AAC audio track."""
+def mux_audio(video: Path, wav: Path, out: Path) -> Path:
+    """``video`` (MP4) with ``wav`` as its AAC sound track, written to ``out`` (ffmpeg from imageio-ffmpeg)."""
     import subprocess
-
-    from corob.sonify import BEAT, mix, write_wav
 
     try:
         import imageio_ffmpeg
     except ImportError:
-        raise SetupError("an MP4's sound needs imageio-ffmpeg: pip install 'corob[render]'") from None
+        raise SetupError("a video with sound needs imageio-ffmpeg: pip install 'corob[render]'") from None
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-i", str(video), "-i", str(wav),
+           "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac", "-b:a", "160k", "-shortest", str(out)]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise SetupError(f"ffmpeg could not add the sound track to {Path(video).name}: {p.stderr.strip()[-300:]}")
+    return Path(out)
+
+
+def _mux_sound(video: Path, track: "_Track", duration_s: float) -> None:
+    """Put the run's sound (clicks at the impulses, footsteps) into ``video`` as its AAC audio track."""
+    from corob.sonify import BEAT, mix, write_wav
+
     events = [(float(b), BEAT) for b in track.beats] + list(track.footsteps)
     wav = video.with_name(video.stem + "-sound.wav")
     muxed = video.with_name(video.stem + "-muxed.mp4")
     try:
         write_wav(wav, mix(events, duration_s))
-        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error", "-i", str(video), "-i", str(wav),
-               "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac", "-b:a", "160k", str(muxed)]
-        p = subprocess.run(cmd, capture_output=True, text=True)
-        if p.returncode != 0:
-            raise SetupError(f"cannot add the sound to {video.name}: {p.stderr.strip()[-300:]}")
-        os.replace(muxed, video)
+        os.replace(mux_audio(video, wav, muxed), video)
     finally:
         for f in (wav, muxed):
             if f.exists():
