@@ -155,7 +155,7 @@ def mix(events, duration_s: float, sample_rate: int = SAMPLE_RATE, sounds: Sound
         raise UserError(f"duration_s must be a finite number of seconds >= 0, got {duration_s!r}")
     buf = MixBuffer(sample_rate, sounds)
     buf.add(events)
-    return buf.render(int(round(duration_s * sample_rate)))
+    return buf.take(int(round(duration_s * sample_rate)))
 
 
 class MixBuffer:
@@ -201,9 +201,6 @@ class MixBuffer:
         self._base += n
         return np.clip(out, -1.0, 1.0)
 
-    def render(self, n: int) -> np.ndarray:
-        """Everything from the current position, ``n`` samples long."""
-        return self.take(n)
 
 
 def write_wav(path, samples: np.ndarray, sample_rate: int = SAMPLE_RATE) -> Path:
