@@ -158,7 +158,7 @@ def _run_candidates(run_dir: Path, picks: dict):
 def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: int = 150, seed: int = 1,
                       repeats: int = 5, workers: int | None = None, min_height: float = UPRIGHT_H,
                       min_swing: float = MIN_SWING_RATIO, min_presets: int = 3, max_extra: int = 4,
-                      progress: bool = False) -> list[Path]:
+                      objective: str = "gait", progress: bool = False) -> list[Path]:
     """Champions of a corob CPG run as presets: pick, evolve a filter for each pick, keep the upright ones.
 
     ``run_dir`` is a CPG evolution folder; its ``picks.json`` (``corob select``) is made if
@@ -173,7 +173,14 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
     ``max_extra`` further genomes of the re-evaluated population follow (by F1 + .. + F4 among
     those with every F_m >= 0; ``<run name>-r<K>``), since F*_m gives at most four picks and
     fewer when z runs out before they differ.
+
+    ``objective`` is the filter evolution's: ``"gait"`` (three fixed training ratios, in
+    ``filter-m<M>``) or ``"tempo"`` (corob's broad-tempo objective, fresh ratios each generation,
+    the pick ranked by tempo coverage first; in ``filter-tempo-m<M>``).  A ``"tempo"`` preset
+    records its tempo map (``"tempo"``), which the default rule ranks by.
     """
+    if objective not in ("gait", "tempo"):
+        raise ValueError(f"objective must be 'gait' or 'tempo', not {objective!r}")
     from corob import __version__
     from corob.body import Body
     from corob.evaluate import natural_period_s
@@ -197,10 +204,11 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
         t0 = natural_period_s(cpg, Body(body), seed=111)
         if t0 <= 0:
             continue  # no natural period: no stimulus period to entrain to
-        fdir = run_dir / f"filter-{tag}"
+        fdir = run_dir / (f"filter-{tag}" if objective == "gait" else f"filter-{objective}-{tag}")
         cfg = EvolutionConfig.paper_filter(cpg=tuple(cpg.alleles), t0_s=t0, body=body, seed=seed,
                                            pop=filter_pop, generations=filter_gens, surrogate="disembodied",
-                                           free_swing=measured_free_swing(cpg, body, "disembodied"))
+                                           free_swing=measured_free_swing(cpg, body, "disembodied"),
+                                           tempo=objective == "tempo")
         if (fdir / "checkpoint.json").exists():
             old = load_run(fdir).config
             if old != cfg:
@@ -223,7 +231,13 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
                                   f"filter: surrogate evolution {fdir.name}",
                         "command": f"corob presets --from-run {run_dir}", "seed": 111,
                         "cpg_run_seed": state.config.seed, "filter_run_seed": seed,
-                        "corob_version": __version__},
+                        "filter_objective": objective, "corob_version": __version__},
             notes=f"Evolved in corob's {body} body ({state.config.pop} x {state.generation + 1} generations).")
+        if objective == "tempo":
+            from dataclasses import replace
+
+            from corob import tempo
+
+            preset = replace(preset, tempo=tempo.coverage_record(tempo.preset_tempo_map(preset, repeats=3)))
         written.append(preset.save(out_dir / f"{preset.name}.json"))
     return written

@@ -442,7 +442,8 @@ def _cmd_presets(args) -> int:
             raise UsageError("no presets/ folder found; set COROB_PRESETS to one")
         written = champions.build_run_presets(args.from_run, out / "corob", filter_gens=args.filter_gens,
                                               filter_pop=args.filter_pop, repeats=args.repeats, workers=args.workers,
-                                              min_presets=args.min_presets, progress=True)
+                                              min_presets=args.min_presets, objective=args.objective,
+                                              progress=True)
         print(f"wrote {len(written)} presets: " + ", ".join(p.stem for p in written))
         return _report_default(out)
     if args.build_paper:
@@ -680,6 +681,9 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
                     help="measure the tempo map of these presets (comma-separated, or all) and record it in their files")
     pr.add_argument("--min-presets", type=checks.COUNT, default=3,
                     help="with --from-run: try further genomes of the run after the F*_m picks until this many are kept")
+    pr.add_argument("--objective", choices=("gait", "tempo"), default="gait",
+                    help="with --from-run: the filter evolutions' objective (gait: the paper's three training ratios "
+                         "and the gait kept; tempo: fresh ratios every generation, picked by tempo coverage)")
     pr.add_argument("--filter-gens", type=checks.GENERATIONS, default=150)
     pr.add_argument("--filter-pop", type=checks.POP, default=92)
     _workers_args(pr)
