@@ -1,11 +1,11 @@
 """``corob duet``: robots that hear each other's footsteps fall into step, in a window or headless.
 
 Two (``--robots N``: more) champions side by side; every foot touchdown of one is an impulse for
-the others' filters (:mod:`corob.duet`: one decision's latency, 0.1 s, plus ``--delay-ms``),
+the others' filters (:mod:`corob.sim.duet`: one decision's latency, 0.1 s, plus ``--delay-ms``),
 and a person can join with the usual inputs (``--input keyboard|mic|FILE|metronome:...``):
 every robot hears the person and the others.  The window shows all robots (a display-only scene,
-:class:`corob.duet.Scene`), the between-robot n:m index and PLV, and each robot's footsteps
-sound in its own voice (:func:`corob.sonify.footstep_kind`); Rerun records it all.
+:class:`corob.sim.duet.Scene`), the between-robot n:m index and PLV, and each robot's footsteps
+sound in its own voice (:func:`corob.media.sonify.footstep_kind`); Rerun records it all.
 
 This module composes the real-time pieces of ``corob play`` rather than changing them: the
 timing rule :func:`app.session.pace`, the person's onsets through :class:`app.session.ImpulseQueue`,
@@ -86,7 +86,7 @@ def add_parser(sub) -> None:
     p.add_argument("--deaf", default=None, metavar="ROBOTS",
                    help="robots that hear no other robot (letters, e.g. A): a leader the others follow")
     p.add_argument("--adaptive", default="auto", metavar="WHICH",
-                   help="robots whose CPG retunes its tempo to what it hears (corob.adaptive): auto (default: each "
+                   help="robots whose CPG retunes its tempo to what it hears (corob.model.adaptive): auto (default: each "
                         "robot that hears a slower one), none, all, or letters")
     p.add_argument("--input", default="none",
                    help="a person joins: none (default), or any input of corob play (keyboard, mic[:DEVICE], midi[:PORT], "
@@ -129,7 +129,7 @@ def _seeds(seed: int, n: int) -> list[int]:
 
 
 class DuetSession:
-    """An :class:`corob.duet.Ensemble` against the wall clock (``realtime``) or as fast as possible.
+    """An :class:`corob.sim.duet.Ensemble` against the wall clock (``realtime``) or as fast as possible.
 
     Each decision: the person's onsets (``source``) become impulses every robot hears, at their
     CPG steps (:class:`app.session.ImpulseQueue`), the ensemble runs its decision, the footsteps
@@ -280,7 +280,7 @@ class DuetSession:
             self.sound.shift(seconds)
 
     def _decision(self, t_frame: float, behind: float) -> None:
-        from corob.sonify import BEAT, footstep_kind
+        from corob.media.sonify import BEAT, footstep_kind
 
         from .session import FrameRecord
 
@@ -362,7 +362,7 @@ class DuetSession:
 
 def live_scores(u: np.ndarray, t0_s: float) -> dict:
     """The window's and Rerun's numbers from the last seconds of every robot's gait (n, steps, 4, 3)."""
-    from corob import duet
+    from corob.sim import duet
 
     out = {"nm": "", "nm_index": 0.0, "plv": 0.0, "sync": 0.0, "periods_s": [0.0] * u.shape[0], "gait_period_s": 0.0}
     if u.shape[1] < units.s_to_steps(3.0):
@@ -409,7 +409,7 @@ def _presets(args):
 
 
 def _coupling(args, n):
-    from corob import duet
+    from corob.sim import duet
 
     deaf = parse_robots(args.deaf, n, "--deaf") if args.deaf else ()
     return duet.Coupling(strength=float(args.coupling), delay_s=float(args.delay_ms) / 1000.0,
@@ -427,7 +427,7 @@ def _adaptive(args, n):
 def reference_periods(presets_, adaptive, coupling, seeds, duration_s, i_dc, theta_c, person_onsets=()):
     """Each robot's gait period over the second half of the same run without hearing each other
     (the same seeds, the same person's onsets): what the coupling changed."""
-    from corob import duet
+    from corob.sim import duet
 
     robots, _ = duet.ensemble_robots(presets_, adaptive, coupling)
     onsets = np.sort(np.asarray(person_onsets, dtype=float))
@@ -451,7 +451,7 @@ def _film(args, chosen, coupling, adaptive) -> int:
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from corob import duet_video
+    from corob.media import duet_video
 
     if args.input != "none":
         raise DuetError("--video films the robots alone; drop --input")
@@ -471,8 +471,8 @@ def _film(args, chosen, coupling, adaptive) -> int:
 
 
 def run(args) -> int:
-    from corob import duet
-    from corob.sonify import SoundSet, parse_sound_set
+    from corob.media.sonify import SoundSet, parse_sound_set
+    from corob.sim import duet
 
     from .play import check_wav, inner_source, make_source
     from .session import Controls
@@ -585,7 +585,7 @@ def run(args) -> int:
         if viewer is not None:
             viewer.close()
         if wav is not None:
-            from corob.sonify import mix, write_wav
+            from corob.media.sonify import mix, write_wav
 
             t_end = session.frame * units.DECISION_S
             write_wav(wav, mix(session.sound_events, t_end + 0.1,

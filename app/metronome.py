@@ -5,7 +5,7 @@ Syntax (``--input``), items of PATTERN separated by ``,`` or ``+``, each at most
 ==================  ==========================================================================
 ``metronome:120``   120 beats per minute, every beat sounding
 ``skipN``           every N-th beat silent counting from the first: positions 0, N, 2N, ...
-                    removed, as the paper's stimulus (``corob.stimulus.impulse_train``); N >= 2
+                    removed, as the paper's stimulus (``corob.model.stimulus.impulse_train``); N >= 2
 ``x.xx``            an explicit cycle of beats, ``x`` sounding and ``.`` silent, repeated
 ``jitterF``         each beat moved by N(0, F x period) seconds, F in [0, 0.25], seeded, the
                     move clipped to 0.45 period so beats never swap
@@ -228,7 +228,7 @@ class _Schedule:
             sounding = not (s.skip_every and k % s.skip_every == 0)
             if s.pattern:
                 sounding = sounding and s.pattern[k % len(s.pattern)] == "x"
-            if sounding and t >= 0:  # a first beat jittered before 0 is dropped, as corob.stimulus does
+            if sounding and t >= 0:  # a first beat jittered before 0 is dropped, as corob.model.stimulus does
                 self._pending.append(t)
         self._pending.sort()
         i = int(np.searchsorted(self._pending, t_end, side="left"))

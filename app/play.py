@@ -64,7 +64,7 @@ def add_parser(sub) -> None:
 
 def _robot_spec(args):
     from corob import presets
-    from corob.genome import CPGGenome, FilterGenome, parse_alleles
+    from corob.model.genome import CPGGenome, FilterGenome, parse_alleles
 
     if args.filter and not args.genome:
         raise PlayError("--filter needs --genome (a preset brings its own filter)")
@@ -82,7 +82,7 @@ def _robot_spec(args):
     # "Next preset" cycles through the presets of the same body: the window's model is fixed.
     # A broken preset file is skipped with a warning (presets.load_all), never blocking this one.
     order = [p] + [q for q in presets.load_all() if q.name != p.name and q.body == p.body]
-    # Each preset is played as it records: its filter and any adaptive time scale (corob.adaptive).
+    # Each preset is played as it records: its filter and any adaptive time scale (corob.model.adaptive).
     return [(q.name, q.cpg, q.filter, args.body or q.body, q.t0_s, q.adaptive) for q in order]
 
 
@@ -226,8 +226,8 @@ def run(args) -> int:
         print(list_inputs())
         return 0
     from corob import units
-    from corob.body import Body
-    from corob.robot import Robot
+    from corob.sim.body import Body
+    from corob.sim.robot import Robot
 
     from .rerun_log import RerunLogger
     from .session import Controls, Session
@@ -240,7 +240,7 @@ def run(args) -> int:
         headless = True
     if args.realtime and not headless:
         raise PlayError("--realtime is for --headless runs; the window always runs in real time")
-    from corob.sonify import SoundSet, parse_sound_set
+    from corob.media.sonify import SoundSet, parse_sound_set
 
     try:
         sounds = parse_sound_set(args.sound) if args.sound is not None else SoundSet.BOTH
@@ -335,7 +335,7 @@ def run(args) -> int:
         if viewer is not None:
             viewer.close()
         if wav is not None:
-            from corob.sonify import mix, write_wav
+            from corob.media.sonify import mix, write_wav
 
             t_end = session.frame * units.DECISION_S
             write_wav(wav, mix(session.sound_events, t_end + 0.1, sounds=sounds if sounds is not SoundSet.OFF else SoundSet.BOTH))

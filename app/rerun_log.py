@@ -26,8 +26,8 @@ from __future__ import annotations
 import numpy as np
 
 from corob import units
-from corob.body import LIMBS
 from corob.errors import SetupError, UserError
+from corob.sim.body import LIMBS
 
 __all__ = ["RerunLogger", "ENTITY_PATHS", "blueprint", "check_rrd", "DuetLogger", "duet_blueprint", "DUET_ROBOT_PATHS", "DUET_PATHS"]
 
@@ -295,7 +295,7 @@ def _temporary(path):
 
 
 # --------------------------------------------------------------------------------------
-# Several robots that hear each other (``corob duet``, :mod:`corob.duet`)
+# Several robots that hear each other (``corob duet``, :mod:`corob.sim.duet`)
 
 #: The duet's time-series entities per robot letter X (``robots/X/...``) and between the robots (``duet/...``).
 DUET_ROBOT_PATHS = {"neurons/cpg": 12, "stimulus/impulse": 1, "footsteps": 1}

@@ -26,11 +26,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from corob import analysis, units
-from corob.stimulus import onset_steps
-from corob.body import Footsteps, StepRecorder
-from corob.robot import Robot
-from corob.sonify import BEAT
+from corob import units
+from corob.measures import analysis
+from corob.media.sonify import BEAT
+from corob.model.stimulus import onset_steps
+from corob.sim.body import Footsteps, StepRecorder
+from corob.sim.robot import Robot
 
 __all__ = ["Controls", "pace", "Pacing", "ImpulseQueue", "SyncTracker", "Session", "FrameRecord", "DISPLAY_MARGIN_S"]
 
@@ -151,7 +152,7 @@ class SyncTracker:
 
     Every update: the gait period (true autocorrelation lag), the paper's wavelet sync at the
     stimulus period (mean over the last second), the PLV of gait events against onsets, and
-    the n:m locking (corob's own measures, :mod:`corob.analysis`).
+    the n:m locking (corob's own measures, :mod:`corob.measures.analysis`).
     """
 
     def __init__(self, window_s: float = 8.0):
@@ -245,7 +246,7 @@ class FrameRecord:
 
 
 class Session:
-    """Run a :class:`~corob.robot.Robot` against an onset source, in real time or as fast as possible.
+    """Run a :class:`~corob.sim.robot.Robot` against an onset source, in real time or as fast as possible.
 
     ``source``: an ``app.onsets.OnsetSource`` or None; ``sinks``: objects with
     ``frame(record, scores, body)`` and ``event(text, level)`` (the Rerun logger, the viewer);
@@ -293,7 +294,7 @@ class Session:
         self.sound = sound
         self.beat_sound = beat_sound
         self.record_sound = record_sound
-        #: every ``(t_s, kind)`` beat (kind corob.sonify.BEAT) and footstep (leg) so far, if ``record_sound``
+        #: every ``(t_s, kind)`` beat (kind corob.media.sonify.BEAT) and footstep (leg) so far, if ``record_sound``
         self.sound_events: list[tuple[float, int]] = []
         self.touchdown_count = 0
         #: how far the window and the speaker trail the session clock: one decision, the input's

@@ -7,7 +7,7 @@ window shows that foot land, and a metronome beat is heard when the window flash
 A person then hears clicks and knocks fall together when the robot is in step.
 
 Placement is by the output's DAC stamps (:class:`app.audio.OutputClock`); the stream
-callback only mixes the waveforms of :mod:`corob.sonify` into its block.  ``play()`` from
+callback only mixes the waveforms of :mod:`corob.media.sonify` into its block.  ``play()`` from
 any thread queues events; an event that reaches the callback after its time is played at
 once and counted in :attr:`SoundOut.late`.
 """
@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
-from corob.sonify import BEAT, VOICES, SoundSet, click, waveform
 from corob.errors import UserError
+from corob.media.sonify import BEAT, VOICES, SoundSet, click, waveform
 
 __all__ = ["SoundOut"]
 
@@ -31,7 +31,7 @@ class SoundOut:
 
     ``sounds``: which kinds sound; ``delay_s``: session time to speaker time.  ``start(t0)``
     opens the stream (False, with :attr:`status` saying why, when there is no sound);
-    ``play(events)`` queues ``(t_s, kind)`` pairs (kind :data:`corob.sonify.BEAT` or a leg
+    ``play(events)`` queues ``(t_s, kind)`` pairs (kind :data:`corob.media.sonify.BEAT` or a leg
     0..3); ``shift(s)`` follows a re-anchored session clock; ``stop()`` closes.
     """
 
@@ -143,7 +143,7 @@ class SoundOut:
         self.stop()
 
     def _callback_factory(self, sample_rate: float):
-        # Every voice's footsteps too (kinds 4 voice + leg, corob.sonify.footstep_kind): a duet's robots.
+        # Every voice's footsteps too (kinds 4 voice + leg, corob.media.sonify.footstep_kind): a duet's robots.
         waves = {BEAT: click(sample_rate), **{k: waveform(sample_rate, k) for k in range(4 * VOICES)}}
         longest = max(w.size for w in waves.values())
         tail = np.zeros(longest, dtype=np.float32)

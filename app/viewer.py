@@ -31,8 +31,8 @@ import numpy as np
 
 from corob import units
 from corob.errors import SetupError
-# The lamp, the flashes and their colours are drawn as the videos draw them (one home: corob.video).
-from corob.video import BEAT_LIT_S, FLASH_S, LEG_RGBA, add_flash, add_lamp
+# The lamp, the flashes and their colours are drawn as the videos draw them (one home: corob.media.video).
+from corob.media.video import BEAT_LIT_S, FLASH_S, LEG_RGBA, add_flash, add_lamp
 
 __all__ = ["KEYS", "HELP", "Viewer", "display_available", "BEAT_LIT_S", "FLASH_S", "LEG_RGBA"]
 

@@ -23,8 +23,8 @@ import time
 import mujoco
 import numpy as np
 
-from corob import body as B
 from corob import units
+from corob.sim import body as B
 
 
 def _timings(fn, repeats: int) -> np.ndarray:

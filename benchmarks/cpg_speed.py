@@ -1,7 +1,7 @@
 """CPG kernel throughput: one CPG, one CPG with its filter, and a population of 168.
 
 Prints steps per second on one core and the ratio to the plain NumPy step of
-``corob.reference`` run in the same process (the machine is noisy; the ratio is not).
+``corob.model.reference`` run in the same process (the machine is noisy; the ratio is not).
 Targets (issue 2): >= 5 M steps/s for one CPG, >= 2 M with its filter, >= 20 M
 network-steps/s for the batch of 168.
 
@@ -18,10 +18,10 @@ import numpy as np
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-from corob import reference  # noqa: E402
-from corob.cpg import CPG, initial_cpg_state, pack_cpg, run_batch  # noqa: E402
-from corob.genome import CPGGenome  # noqa: E402
-from corob.paperdata import champions  # noqa: E402
+from corob.model import reference  # noqa: E402
+from corob.model.cpg import CPG, initial_cpg_state, pack_cpg, run_batch  # noqa: E402
+from corob.model.genome import CPGGenome  # noqa: E402
+from corob.paper.data import champions  # noqa: E402
 
 N1_1_FILTER = [7, 2, 6, 4, 7, 9, 8, 3, 8, 5, 5, 4, 10, 2, 5, 6, 1, 3, 8, 5, 10, 3, 10, 6, 5, 5, 10, 7, 1, 9, 6, 6,
                10, 5, 4, 10, 9, 9, 5, 6, 7, 4, 10, 6, 9, 4, 8, 6, 9, 6, 9, 8, 3, 4, 1, 5, 6, 5, 10, 4, 8, 1]

@@ -37,7 +37,8 @@ import time
 
 import numpy as np
 
-from corob import duet, presets
+from corob import presets
+from corob.sim import duet
 
 from app.duet import DuetSession
 from app.session import DISPLAY_MARGIN_S

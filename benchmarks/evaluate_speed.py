@@ -26,11 +26,11 @@ import time
 import mujoco
 import numpy as np
 
-import corob.evaluate as ev
-import corob.body as body_mod
-from corob import paperdata
-from corob.body import Body, standing_pose
-from corob.cpg import BURN_IN_STEPS
+import corob.sim.evaluate as ev
+import corob.sim.body as body_mod
+from corob.model.cpg import BURN_IN_STEPS
+from corob.paper import data as paperdata
+from corob.sim.body import Body, standing_pose
 
 SIM_S = 30.0 + BURN_IN_STEPS * 0.1 / 12
 

@@ -21,12 +21,12 @@ import time
 import numpy as np
 
 from corob import presets
-from corob.body import Body
-from corob import analysis
-from corob.disembodied import filter_scores, free_swing
-from corob.evaluate import evaluate_filter, natural_gait
 from corob.evolve import EvolutionConfig, evolve
 from corob.evolve.engine import _initial_population, eval_seed
+from corob.measures import analysis
+from corob.measures.disembodied import filter_scores, free_swing
+from corob.sim.body import Body
+from corob.sim.evaluate import evaluate_filter, natural_gait
 
 
 def main():

@@ -121,7 +121,8 @@ def steady_signals(sr=44100, seconds=3.0):
 def robot_lock(wav, beats_true, events, preset_name=None):
     """(mean PLV over limbs, n:m) of the gait events against the true beats after the 8th, in the
     headless session ``corob play --input wav --headless --events events`` runs."""
-    from corob import analysis, presets, units
+    from corob import presets, units
+    from corob.measures import analysis
     from app.audio import FileSource
     from app.session import Session
 

@@ -29,8 +29,8 @@ import time
 import numpy as np
 
 from corob import presets, units
-from corob.body import Body
-from corob.robot import Robot
+from corob.sim.body import Body
+from corob.sim.robot import Robot
 
 from app.keyboard import TapSource
 from app.metronome import Metronome, parse_metronome
@@ -125,7 +125,7 @@ def window_and_sound(p, seconds: float) -> None:
         atexit.register(xvfb.terminate)  # after GLFW's own exit handler (registered later, run first)
         time.sleep(1.0)
     os.environ["MUJOCO_GL"] = "glfw"
-    from corob.sonify import SoundSet
+    from corob.media.sonify import SoundSet
 
     from app.sound import SoundOut
     from app.viewer import Viewer

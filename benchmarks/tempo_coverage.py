@@ -1,4 +1,4 @@
-"""Tempo coverage: the share of tempos a preset falls into step with, and how fast (corob.tempo).
+"""Tempo coverage: the share of tempos a preset falls into step with, and how fast (corob.sim.tempo).
 
     .venv/bin/python benchmarks/tempo_coverage.py [--presets A,B,...] [--repeats 3] [--compare] [--json]
 
@@ -21,8 +21,9 @@ import time
 
 import numpy as np
 
-from corob import presets, tempo, units
-from corob.adaptive import AdaptiveTimeScale
+from corob import presets, units
+from corob.model.adaptive import AdaptiveTimeScale
+from corob.sim import tempo
 
 
 def _rank(p) -> tuple:

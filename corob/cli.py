@@ -23,8 +23,8 @@ class UsageError(UserError):
 
 
 def _cmd_cpg_props(args) -> int:
-    from corob.disembodied import cpg_properties
-    from corob.genome import read_genome_file
+    from corob.measures.disembodied import cpg_properties
+    from corob.model.genome import read_genome_file
 
     if args.max_lag is not None and args.max_lag >= args.steps:
         raise UsageError(f"--max-lag must be below --steps ({args.steps}), got {args.max_lag}")
@@ -52,10 +52,12 @@ def _champions_embodied(champs, args) -> int:
     """Each champion through the embodied evaluation on its own morphology, beside the paper's figures."""
     import numpy as np
 
-    from corob import analysis, paperdata, units
-    from corob.body import Body
-    from corob.disembodied import cpg_properties
-    from corob.evaluate import evaluate_cpg
+    from corob import units
+    from corob.measures import analysis
+    from corob.measures.disembodied import cpg_properties
+    from corob.paper import data as paperdata
+    from corob.sim.body import Body
+    from corob.sim.evaluate import evaluate_cpg
 
     bodies = {}
     rows = []
@@ -125,8 +127,10 @@ def _cmd_model(args) -> int:
 
 
 def _cmd_champions(args) -> int:
-    from corob import analysis, paperdata, units
-    from corob.disembodied import cpg_properties
+    from corob import units
+    from corob.measures import analysis
+    from corob.measures.disembodied import cpg_properties
+    from corob.paper import data as paperdata
 
     champs = paperdata.champions(args.body)
     if getattr(args, "embodied", False):
@@ -174,14 +178,14 @@ def _genomes(args):
     Sets ``args.body``: as given, else the preset's, else normal.
     """
     from corob import presets
-    from corob.genome import CPGGenome, FilterGenome, parse_alleles
+    from corob.model.genome import CPGGenome, FilterGenome, parse_alleles
 
     if args.preset is not None:
         if args.genome is not None or args.filter is not None:
             raise UsageError("give either --preset or --genome/--filter, not both")
         p = presets.load(args.preset)
         _resolve_body(args, p)
-        args.play_adaptive = p.adaptive  # the preset is run as it is played (corob.adaptive)
+        args.play_adaptive = p.adaptive  # the preset is run as it is played (corob.model.adaptive)
         return p.cpg, p.filter
     _resolve_body(args, None)
     if args.genome is None:
@@ -207,9 +211,9 @@ _ratios.__name__ = "ratios"
 
 
 def _cmd_evaluate(args) -> int:
-    from corob import analysis
-    from corob.body import Body
-    from corob.evaluate import evaluate_cpg, evaluate_filter, natural_gait
+    from corob.measures import analysis
+    from corob.sim.body import Body
+    from corob.sim.evaluate import evaluate_cpg, evaluate_filter, natural_gait
 
     cpg, filt = _genomes(args)
     ratios = args.ratios
@@ -253,8 +257,9 @@ def _cmd_evaluate(args) -> int:
 
 
 def _cmd_tempo_map(args) -> int:
-    from corob import presets, tempo
-    from corob.adaptive import AdaptiveTimeScale
+    from corob import presets
+    from corob.model.adaptive import AdaptiveTimeScale
+    from corob.sim import tempo
 
     p = presets.load(args.preset)
     try:
@@ -294,12 +299,12 @@ def _cmd_render(args) -> int:
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     from corob import units
-    from corob.body import Body
-    from corob.evaluate import constant_schedule, cpg_schedule, natural_period_s
-    from corob.stimulus import impulse_train, stimulus_period_steps
-    from corob.video import record_video
+    from corob.media.video import record_video
+    from corob.model.stimulus import impulse_train, stimulus_period_steps
+    from corob.sim.body import Body
+    from corob.sim.evaluate import constant_schedule, cpg_schedule, natural_period_s
 
-    from corob.video import check_output
+    from corob.media.video import check_output
 
     out = check_output(args.out, "--out")  # before anything is simulated
     if args.stim_off is not None and args.stim_off <= args.stim_on:
@@ -357,8 +362,8 @@ def _cmd_evolve(args) -> int:
     if args.stage == "cpg":
         cfg = EvolutionConfig(stage="cpg", theta_c_amplitude=args.theta_c, **common)
     else:
-        from corob.body import Body
-        from corob.evaluate import natural_period_s
+        from corob.sim.body import Body
+        from corob.sim.evaluate import natural_period_s
 
         t0 = args.t0 if args.t0 is not None else (preset.t0_s if preset is not None and args.body == preset.body
                                                   else None)
@@ -385,7 +390,7 @@ def _cmd_evolve(args) -> int:
 def _cpg_from_arg(text: str):
     """(CPG genome, preset or None) from a genome string or a preset name."""
     from corob import presets
-    from corob.genome import CPGGenome, parse_alleles
+    from corob.model.genome import CPGGenome, parse_alleles
 
     if any(ch.isdigit() for ch in text) and "," in text:
         return CPGGenome.from_alleles(parse_alleles(text)), None
@@ -433,7 +438,8 @@ def _report_default(folder) -> int:
 def _cmd_presets(args) -> int:
     import numpy as np
 
-    from corob import champions, presets
+    from corob import presets
+    from corob.evolve import champions
 
     checks.check_workers(args.workers, args.oversubscribe)
     if args.from_run:

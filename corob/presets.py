@@ -24,10 +24,10 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from corob import analysis
-from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
 from corob.errors import UserError
-from corob.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
+from corob.measures import analysis
+from corob.measures.analysis import MIN_SWING_RATIO, UPRIGHT_H
+from corob.model.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
 
 __all__ = ["Preset", "PresetError", "search_path", "available", "load", "default_name", "best_filter_record",
            "paper_best_filter", "FALLBACK_DEFAULT", "entrains_upright", "qualifies_as_default", "choose_default",
@@ -63,25 +63,25 @@ class Preset:
     notes: str = ""
     path: Path | None = None
     #: How the preset is played beyond its filter: ``{"adaptive": {...}}`` for corob's adaptive
-    #: time scale (:mod:`corob.adaptive`); None: the fixed CPG, as the paper plays it.
+    #: time scale (:mod:`corob.model.adaptive`); None: the fixed CPG, as the paper plays it.
     play: dict | None = None
-    #: The recorded tempo map (:func:`corob.tempo.coverage_record`): coverage of both ranges and
+    #: The recorded tempo map (:func:`corob.sim.tempo.coverage_record`): coverage of both ranges and
     #: each tempo's verdict, as played; None where not measured.
     tempo: dict | None = None
 
     @property
     def adaptive(self):
-        """The play mode's :class:`corob.adaptive.AdaptiveTimeScale`, or None (the fixed CPG)."""
-        from corob.adaptive import AdaptiveTimeScale
+        """The play mode's :class:`corob.model.adaptive.AdaptiveTimeScale`, or None (the fixed CPG)."""
+        from corob.model.adaptive import AdaptiveTimeScale
 
         if not self.play or self.play.get("adaptive") is None:
             return None
         return AdaptiveTimeScale.from_json(self.play["adaptive"])
 
     def robot(self, body=None):
-        """A :class:`corob.robot.Robot` playing this preset exactly as recorded (filter, adaptive mode)."""
-        from corob.body import Body
-        from corob.robot import Robot
+        """A :class:`corob.sim.robot.Robot` playing this preset exactly as recorded (filter, adaptive mode)."""
+        from corob.sim.body import Body
+        from corob.sim.robot import Robot
 
         return Robot(self.cpg, body if body is not None else Body(self.body), self.filter, adaptive=self.adaptive)
 
@@ -169,10 +169,10 @@ def default_name() -> str:
 
 def entrains_upright(filter_scores: dict | None, min_height: float = UPRIGHT_H,
                      min_swing: float = MIN_SWING_RATIO) -> bool:
-    """A preset's filter scores are upright at every ratio (:func:`corob.analysis.is_upright`) and, where measured,
+    """A preset's filter scores are upright at every ratio (:func:`corob.measures.analysis.is_upright`) and, where measured,
     keep at least ``min_swing`` of the free swing under the beats at every ratio.
 
-    The swing guard keeps out filters that win Q by silencing the CPG (:func:`corob.analysis.gait_kept`).
+    The swing guard keeps out filters that win Q by silencing the CPG (:func:`corob.measures.analysis.gait_kept`).
     """
     fs = filter_scores
     if not fs:

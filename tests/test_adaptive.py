@@ -1,4 +1,4 @@
-"""The adaptive time scale (corob.adaptive): its settings, its choice of lock, and the real robot under beats."""
+"""The adaptive time scale (corob.model.adaptive): its settings, its choice of lock, and the real robot under beats."""
 
 from __future__ import annotations
 
@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from corob import presets, tempo, units
-from corob.adaptive import AdaptiveTimeScale, TimeScaleAdapter, lock_period_s
-from corob.body import Body
-from corob.evaluate import sigma0, stimulated_run
+from corob import presets, units
+from corob.model.adaptive import AdaptiveTimeScale, TimeScaleAdapter, lock_period_s
+from corob.sim import tempo
+from corob.sim.body import Body
+from corob.sim.evaluate import sigma0, stimulated_run
 
 
 def test_bad_settings_are_named_in_one_line():

@@ -1,4 +1,4 @@
-"""Tests for corob.analysis: synthetic traces with known answers, plus the paper's gait counts."""
+"""Tests for corob.measures.analysis: synthetic traces with known answers, plus the paper's gait counts."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import corob
-from corob import analysis as A
 from corob import units
+from corob.measures import analysis as A
 
 PAPER = Path(corob.__file__).parent / "data" / "paper"
 SIGNS = np.array([-1.0, 1.0, -1.0, 1.0])

@@ -621,7 +621,7 @@ def test_audible_metronome_is_heard_at_its_scheduled_times(mic):
 def test_the_sessions_sound_is_heard_its_delay_after_each_beat(mic):
     """app.sound: clicks queued at session times t are heard at t + delay_s, as the window shows them."""
     from app.sound import SoundOut
-    from corob.sonify import BEAT, SoundSet
+    from corob.media.sonify import BEAT, SoundSet
 
     src, t0 = mic
 

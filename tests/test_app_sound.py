@@ -16,7 +16,7 @@ import pytest
 from scipy import signal
 
 from corob import presets
-from corob.sonify import BEAT, footstep, mix
+from corob.media.sonify import BEAT, footstep, mix
 
 rr = pytest.importorskip("rerun")
 pytest.importorskip("datafusion")

@@ -30,8 +30,8 @@ SCRIPT = textwrap.dedent("""
     import json, math, threading, time
     import numpy as np
     from corob import presets, units
-    from corob.body import Body
-    from corob.robot import Robot
+    from corob.sim.body import Body
+    from corob.sim.robot import Robot
     from app.keyboard import TapSource
     from app.session import Session
     from app.viewer import Viewer

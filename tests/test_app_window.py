@@ -132,8 +132,8 @@ def test_corob_play_shows_a_moving_robot_in_view_with_its_overlay_and_a_beat_lam
 WINDOW_SCRIPT = textwrap.dedent("""
     import json
     from corob import presets, units
-    from corob.body import Body
-    from corob.robot import Robot
+    from corob.sim.body import Body
+    from corob.sim.robot import Robot
     from app.metronome import Metronome, parse_metronome
     from app.session import Session
     from app.viewer import BEAT_LIT_S, Viewer

@@ -1,4 +1,4 @@
-"""The MuJoCo quadruped (corob.body): what it is, how it stands, and which way is which."""
+"""The MuJoCo quadruped (corob.sim.body): what it is, how it stands, and which way is which."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from corob import body as B
 from corob import units
-from corob.genome import CPGGenome
+from corob.model.genome import CPGGenome
+from corob.sim import body as B
 
 # A paper genome (docs/model.md §2.1's example followed by mid-range body alleles).
 GENOME = [3, 9, 4, 1, 7, 7, 4, 4, 10, 10, 3, 10, 1, 1, 8, 2, 1, 10, 2, 10, 10, 9, 5, 5, 5, 5, 5, 5, 5, 8, 9, 4]
@@ -446,7 +446,7 @@ def test_instability_survives_an_unreadable_state(normal, monkeypatch):
 
 def test_imports_without_any_gl():
     env = dict(os.environ, MUJOCO_GL="disable")
-    code = "import corob.body as B; b = B.Body('short'); b.step(10); print(b.instability())"
+    code = "import corob.sim.body as B; b = B.Body('short'); b.step(10); print(b.instability())"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "None"
@@ -466,7 +466,7 @@ def test_renders_from_the_tracking_camera():
     """In a fresh process, since MuJoCo picks its GL backend once, at import."""
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL") or "egl")
     code = (
-        "import corob.body as B\n"
+        "import corob.sim.body as B\n"
         "b = B.Body('normal')\n"
         "try:\n"
         "    renderer, render = B.make_renderer(b, 64, 48)\n"

@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from corob import analysis, units
+from corob import units
 from corob.cli import main
-from corob.disembodied import cpg_properties
+from corob.measures import analysis
+from corob.measures.disembodied import cpg_properties
 
 N11 = [3, 9, 4, 1, 7, 7, 4, 4, 10, 10, 3, 10, 1, 1, 8, 2, 1, 10, 2, 10, 10, 9, 5, 7, 9, 8, 9, 9, 6, 8, 9, 1]
 N54 = [2, 7, 5, 2, 3, 3, 4, 4, 10, 10, 3, 3, 10, 8, 10, 10, 10, 10, 1, 4, 10, 8, 3, 7, 7, 10, 4, 7, 4, 8, 9, 2]
@@ -139,7 +140,7 @@ def test_cpg_props_of_a_filter_file_is_an_error(capsys, tmp_path):
 
 
 def test_cpg_props_on_a_filter_evolution_file_measures_its_header_cpg(capsys):
-    from corob import paperdata
+    from corob.paper import data as paperdata
     p = paperdata.path("unity_run1_brain1.txt")  # filter evolution: 92 filters, the CPG only in the header
     rc, out, err = run_cli(capsys, "cpg-props", p, "--json")
     assert rc == 0 and "header" in err

@@ -1,6 +1,6 @@
-"""Tests for corob.cpg: the compiled CPG + filter kernel against the plain NumPy step.
+"""Tests for corob.model.cpg: the compiled CPG + filter kernel against the plain NumPy step.
 
-The slow reference is ``corob.reference.run`` (docs/model.md §1.2, 3, written term by term); the
+The slow reference is ``corob.model.reference.run`` (docs/model.md §1.2, 3, written term by term); the
 seeded initial states are drawn again here by hand (docs/model.md §1.4, 11.3).  Networks are the
 paper's worked examples (docs/model.md §8.7) with their best filters, and random genomes.
 """
@@ -12,9 +12,9 @@ import os
 import numpy as np
 import pytest
 
-from corob import reference, stimulus
-from corob.cpg import CPG, CPGState, Stepper, run_batch
-from corob.genome import CPGGenome, FilterGenome, GenomeError
+from corob.model import reference, stimulus
+from corob.model.cpg import CPG, CPGState, Stepper, run_batch
+from corob.model.genome import CPGGenome, FilterGenome, GenomeError
 
 # docs/model.md §8.7: (CPG genome, best filter genome, recorded T0 in steps).
 EXAMPLES = {
@@ -440,8 +440,8 @@ def test_batch_without_record_gives_the_same_final_state(population):
 
 
 def test_batch_accepts_packed_parameters(population):
-    from corob.cpg import pack_cpg
-    from corob.filter import pack_filter
+    from corob.model.cpg import pack_cpg
+    from corob.model.filter import pack_filter
     pop = population
     cp = np.stack([pack_cpg(CPGGenome.from_alleles(g).cpg) for g in pop["genomes"]])
     fp = np.stack([pack_filter(FilterGenome.from_alleles(f).params) for f in pop["filters"]])

@@ -1,4 +1,4 @@
-"""corob.duet headless: who hears whom, the latency of a heard footstep, the display scene, the
+"""corob.sim.duet headless: who hears whom, the latency of a heard footstep, the display scene, the
 robots' own voices, and the lock itself (the pair m1/m3 coupled locks from several starting phases
 within a stated number of cycles; uncoupled it does not)."""
 
@@ -9,9 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from corob import duet, presets, sonify, units
-from corob.body import MIN_AIR_S
+from corob import presets, units
 from corob.errors import UserError
+from corob.media import sonify
+from corob.sim import duet
+from corob.sim.body import MIN_AIR_S
 
 #: The pair the issue names: T0 0.233 s and 0.333 s.
 PAIR = ("cpg-normal-seeded-m1", "cpg-normal-seeded-m3")

@@ -16,7 +16,7 @@ import pytest
 iio = pytest.importorskip("imageio.v3")
 imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
 
-from corob import sonify  # noqa: E402
+from corob.media import sonify  # noqa: E402
 
 
 def _film(tmp_path, *args):

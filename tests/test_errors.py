@@ -10,7 +10,7 @@ import pytest
 from corob import cli
 from corob.errors import EXIT_BUG, EXIT_USER_ERROR, SetupError, UserError
 from corob.evolve import EvolutionError
-from corob.genome import GenomeError
+from corob.model.genome import GenomeError
 from corob.presets import PresetError
 
 

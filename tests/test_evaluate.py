@@ -1,4 +1,4 @@
-"""The embodied evaluation (corob.evaluate): schedule, loop, stage measures, fitness, filter scores."""
+"""The embodied evaluation (corob.sim.evaluate): schedule, loop, stage measures, fitness, filter scores."""
 
 from __future__ import annotations
 
@@ -9,10 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from corob import analysis, paperdata, units
-from corob.body import Body, get_morphology
-from corob.disembodied import cpg_properties
-from corob.evaluate import (
+from corob import units
+from corob.measures import analysis
+from corob.measures.disembodied import cpg_properties
+from corob.paper import data as paperdata
+from corob.sim.body import Body, get_morphology
+from corob.sim.evaluate import (
     UNSTABLE_FITNESS,
     Rollout,
     StageMeasure,
@@ -246,7 +248,7 @@ def test_cli_render_writes_a_video_and_a_contact_sheet(tmp_path):
 def test_the_leg_swing_tells_entrainment_from_silencing(short, normal):
     """S3-4's filter entrains its gait at 0.8 T0; N1-1's best paper filter silences it (a perfect Q of a ripple)."""
     from corob import presets
-    from corob.evaluate import natural_gait
+    from corob.sim.evaluate import natural_gait
 
     for name, body, entrains in (("S3-4", short, True), ("N1-1", normal, False)):
         p = presets.load(name)

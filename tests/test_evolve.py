@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from deap import tools
 
-from corob import paperdata
 from corob.evolve import EvolutionConfig, EvolutionError, evolve, load_run, resume, select_fm
 from corob.evolve import engine, parallel
 from corob.evolve.final import finalize
+from corob.paper import data as paperdata
 
 TINY = dict(pop=8, generations=3, repeats=1, seed=7)
 
@@ -151,7 +151,7 @@ def test_bad_configurations_are_refused():
 def test_the_gait_keeping_objective_tells_a_silencing_filter_from_an_entraining_one():
     """N1-1's best paper filter stops its CPG under the beats yet scores Q = 1 at three ratios; S3-4's keeps it."""
     from corob import presets
-    from corob.disembodied import filter_scores, free_swing
+    from corob.measures.disembodied import filter_scores, free_swing
 
     ratios = (0.618, 1.0, 1.618)
     for name, entrains in (("N1-1", False), ("S3-4", True)):
@@ -243,8 +243,8 @@ def test_fm_selection_picks_exactly_the_papers_38_cpgs(body):
 def test_the_final_screen_scores_all_five_ratios_with_the_runs_objective():
     """N1-1's paper filter: high on the paper's objective at the five final ratios, near 0 once the gait counts."""
     from corob import presets
-    from corob.disembodied import free_swing
     from corob.evolve.final import screen_filters
+    from corob.measures.disembodied import free_swing
 
     p = presets.load("N1-1")
     kw = dict(cpg=tuple(p.cpg.alleles), t0_s=p.t0_s, surrogate="disembodied")

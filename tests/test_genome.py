@@ -1,4 +1,4 @@
-"""Tests for corob.genome: the two genome codecs (docs/model.md §2, 3) and the genome-file reader (docs/model.md §8).
+"""Tests for corob.model.genome: the two genome codecs (docs/model.md §2, 3) and the genome-file reader (docs/model.md §8).
 
 The decoding tables are written out again here, independently of the library, and every
 decoded field is checked against them; the reader is run over all 410 of the paper's files.
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import corob
-from corob import genome as G
-from corob.genome import CPGGenome, FilterGenome, GenomeError
+from corob.model import genome as G
+from corob.model.genome import CPGGenome, FilterGenome, GenomeError
 
 PAPER = Path(corob.__file__).parent / "data" / "paper"
 

@@ -21,7 +21,7 @@ import pytest
 
 from app.cli import main
 from corob import presets
-from corob.genome import read_genome_file
+from corob.model.genome import read_genome_file
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "corob" / "data" / "paper"
@@ -118,9 +118,9 @@ def test_workers_beyond_the_cores_are_refused_unless_asked(capsys, tmp_path):
 
 
 def test_the_library_says_the_same_words(tmp_path):
-    from corob.disembodied import cpg_properties
-    from corob.evaluate import constant_schedule, evaluate_cpg, evaluate_filter
     from corob.evolve.parallel import LocalPool
+    from corob.measures.disembodied import cpg_properties
+    from corob.sim.evaluate import constant_schedule, evaluate_cpg, evaluate_filter
 
     p = presets.load(_preset())
     cases = [
@@ -150,7 +150,7 @@ def test_huge_cpg_props_steps_are_refused_at_once(capsys):
 
 def test_long_cpg_props_runs_batch_within_memory():
     """A long series on many genomes measures in small batches (the trace stays near 256 MB)."""
-    from corob.disembodied import cpg_properties
+    from corob.measures.disembodied import cpg_properties
 
     alleles = [r.alleles for r in read_genome_file(GENOMES).records[:3]]
     short = cpg_properties(alleles, steps=3600)

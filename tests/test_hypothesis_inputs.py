@@ -241,7 +241,7 @@ def _library(call):
 @SETTINGS
 @given(i_dc=VALUES, theta_c=VALUES, frames=st.one_of(VALUES, st.integers(1, 50)), amp=VALUES)
 def test_schedules_check_their_inputs(i_dc, theta_c, frames, amp):
-    from corob.evaluate import constant_schedule, cpg_schedule
+    from corob.sim.evaluate import constant_schedule, cpg_schedule
 
     _library(lambda: constant_schedule(i_dc, theta_c, frames))
     _library(lambda: cpg_schedule(amp))
@@ -251,7 +251,7 @@ def test_schedules_check_their_inputs(i_dc, theta_c, frames, amp):
 @given(ratio=VALUES, t0=VALUES, period=st.one_of(VALUES, st.integers(1, 100)), n=st.one_of(VALUES, st.integers(0, 500)),
        jitter=VALUES, skip=VALUES)
 def test_stimuli_check_their_inputs(ratio, t0, period, n, jitter, skip):
-    from corob.stimulus import impulse_train, stimulus_period_steps
+    from corob.model.stimulus import impulse_train, stimulus_period_steps
 
     _library(lambda: stimulus_period_steps(ratio, t0))
     if not (isinstance(n, int) and n > 10**6):  # a valid giant train is a giant array, not a bug
@@ -262,7 +262,7 @@ def test_stimuli_check_their_inputs(ratio, t0, period, n, jitter, skip):
 @given(i_dc=VALUES, seed=VALUES, burn_in=st.one_of(VALUES, st.integers(0, 300)),
        steps=st.one_of(VALUES, st.integers(1, 1500)), max_lag=VALUES)
 def test_cpg_properties_checks_its_inputs(i_dc, seed, burn_in, steps, max_lag):
-    from corob.disembodied import cpg_properties
+    from corob.measures.disembodied import cpg_properties
 
     if isinstance(burn_in, int) and burn_in > 10**5 or isinstance(steps, int) and steps > 10**5:
         return  # valid but long: covered by the bound's own test

@@ -10,8 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from corob import analysis, paperdata, units
-from corob.disembodied import cpg_properties
+from corob import units
+from corob.measures import analysis
+from corob.measures.disembodied import cpg_properties
+from corob.paper import data as paperdata
 
 # docs/model.md §8.7: the worked examples and their recorded T0 (the reference's one-step-short lag).
 WORKED = {

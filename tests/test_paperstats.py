@@ -1,4 +1,4 @@
-"""Tests for corob.paperstats: the paper's statistics reproduced from its shipped data.
+"""Tests for corob.paper.stats: the paper's statistics reproduced from its shipped data.
 
 Counts and best-filter scores are the published ones (docs/model.md §6.3, 8.6, 10 item 2).  The model
 coefficients are pinned to what this code fits, so a change in the data path or the
@@ -18,7 +18,7 @@ import pytest
 pd = pytest.importorskip("pandas")
 pytest.importorskip("statsmodels")
 
-from corob import paperstats as ps  # noqa: E402
+from corob.paper import stats as ps  # noqa: E402
 
 # docs/model.md §8.6: best filter's mean Q over the 5 ratios (None: no filter with every H >= 0.75).
 BEST_MEAN_Q = {
@@ -92,7 +92,7 @@ def champs():
 def test_import_needs_neither_pandas_nor_statsmodels():
     import subprocess
 
-    code = ("import sys, corob.paperstats; "
+    code = ("import sys, corob.paper.stats; "
             "print(int('pandas' in sys.modules), int('statsmodels' in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["0", "0"]

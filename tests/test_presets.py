@@ -7,9 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from corob import champions, paperdata, presets, units
-from corob.body import Body
-from corob.evaluate import evaluate_cpg, evaluate_filter, natural_period_s
+from corob import presets, units
+from corob.evolve import champions
+from corob.paper import data as paperdata
+from corob.sim.body import Body
+from corob.sim.evaluate import evaluate_cpg, evaluate_filter, natural_period_s
 
 NAMES = presets.available()
 PAPER = [c.name for c in paperdata.champions()]
@@ -28,7 +30,7 @@ def test_every_paper_champion_is_a_preset_with_its_best_filter():
             assert p.paper["filter_mean_q"] == pytest.approx(np.mean(p.paper["filter_final3"][1::2]))
     # S3-4's best filter is the paper's Fig 6 filter, the top row of its brain4_final3 file (docs/model.md §8.6).
     top = paperdata.path("unityshort_run3_brain4_final3.txt")
-    from corob.genome import read_genome_file
+    from corob.model.genome import read_genome_file
 
     assert presets.load("S3-4").filter.alleles == read_genome_file(top).records[-1].alleles
 
@@ -240,7 +242,7 @@ def _tempo_checked():
 @pytest.mark.parametrize("name", _tempo_checked())
 def test_a_presets_recorded_tempo_map_never_drifts(name, bodies):
     """A handful of the recorded tempos re-run with the first seed give the recorded first run's Q and H exactly."""
-    from corob import tempo
+    from corob.sim import tempo
 
     p = presets.load(name)
     rec = p.tempo

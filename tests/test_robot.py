@@ -6,10 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from corob import presets, stimulus
-from corob.body import Body
-from corob.cpg import CPG, Controller
-from corob.robot import RAMP_FRAMES, Robot
+from corob import presets
+from corob.model import stimulus
+from corob.model.cpg import CPG, Controller
+from corob.sim.body import Body
+from corob.sim.robot import RAMP_FRAMES, Robot
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The sound of a run (corob.sonify): clicks and footsteps placed to the sample, told apart by pitch."""
+"""The sound of a run (corob.media.sonify): clicks and footsteps placed to the sample, told apart by pitch."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import wave
 import numpy as np
 import pytest
 
-from corob import sonify
-from corob.sonify import BEAT, FOOTSTEP_HZ, SoundSet, footstep, mix, parse_sound_set, write_wav
+from corob.media import sonify
+from corob.media.sonify import BEAT, FOOTSTEP_HZ, SoundSet, footstep, mix, parse_sound_set, write_wav
 
 SR = sonify.SAMPLE_RATE
 

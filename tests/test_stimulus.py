@@ -1,4 +1,4 @@
-"""Tests for corob.stimulus: impulse trains and the low-pass of docs/model.md §3.3.
+"""Tests for corob.model.stimulus: impulse trains and the low-pass of docs/model.md §3.3.
 
 Each function is compared with a slow, independent implementation written here from the
 spec (a Python loop over list positions, an explicit sum over impulses).
@@ -11,10 +11,11 @@ import math
 import numpy as np
 import pytest
 
-from corob import analysis, units
-from corob.cpg import CPG
-from corob.genome import FilterGenome
-from corob.stimulus import impulse_train, lowpass, onsets_to_train, stimulus_period_steps
+from corob import units
+from corob.measures import analysis
+from corob.model.cpg import CPG
+from corob.model.genome import FilterGenome
+from corob.model.stimulus import impulse_train, lowpass, onsets_to_train, stimulus_period_steps
 
 N11 = [3, 9, 4, 1, 7, 7, 4, 4, 10, 10, 3, 10, 1, 1, 8, 2, 1, 10, 2, 10, 10, 9, 5, 7, 9, 8, 9, 9, 6, 8, 9, 1]
 N11_FILTER = [7, 2, 6, 4, 7, 9, 8, 3, 8, 5, 5, 4, 10, 2, 5, 6, 1, 3, 8, 5, 10, 3, 10, 6, 5, 5, 10, 7, 1, 9, 6,

@@ -15,18 +15,22 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 #: corob's layers, lowest first (the list in corob/__init__.py's docstring): a module may import
-#: only from its own layer and those before it.
+#: only from its own layer and those before it. A folder is one layer, except ``paper/``, whose
+#: data sits low and whose analyses sit on top; top-level modules are placed one by one.
 LAYERS = [
-    ("foundations", {"units", "errors", "checks", "seeds"}),
-    ("model", {"genome", "neuron", "filter", "cpg", "stimulus", "reference"}),
-    ("paper data", {"paperdata"}),
-    ("measures", {"analysis", "disembodied"}),
-    ("simulation", {"body", "robot", "evaluate", "video", "adaptive", "tempo", "sonify", "duet", "duet_video"}),
-    ("store", {"presets"}),
-    ("evolution", {"evolve", "champions"}),
-    ("paper analyses", {"paperstats"}),
-    ("command line", {"cli"}),
+    ("foundations", {"corob.units", "corob.errors", "corob.checks", "corob.seeds"}),
+    ("model", {"corob.model"}),
+    ("paper data", {"corob.paper.data"}),
+    ("measures", {"corob.measures"}),
+    ("simulation", {"corob.sim"}),
+    ("media", {"corob.media"}),
+    ("store", {"corob.presets"}),
+    ("evolution", {"corob.evolve"}),
+    ("paper analyses", {"corob.paper.stats"}),
+    ("command line", {"corob.cli"}),
 ]
+#: Packages whose __init__ only names its modules (no layer of its own: importing it runs nothing).
+NAMING_PACKAGES = {"corob", "corob.paper"}
 
 
 #: Known departures, each to be removed when fixed (the tests fail if one is fixed and still listed):
@@ -74,7 +78,7 @@ def _imports(name: str, path: Path, files: dict[str, Path]):
             else:
                 mod = node.module or ""
             names = tuple(a.name for a in node.names)
-            # "from corob import analysis" imports the module corob.analysis
+            # "from corob import analysis" imports the module corob.measures.analysis
             subs = [f"{mod}.{n}" for n in names if f"{mod}.{n}" in files]
             if subs:
                 for s in subs:
@@ -138,9 +142,9 @@ def _cycles(g):
 
 
 def test_the_structure_checks_see_the_tree():
-    assert {"corob.cpg", "corob.evolve.engine", "corob.evolve", "app.session"} <= set(ALL)
+    assert {"corob.model.cpg", "corob.evolve.engine", "corob.evolve", "app.session"} <= set(ALL)
     g = _graph(ALL)
-    assert "corob.cpg" in g["corob.robot"] and "corob.body" in g["corob.robot"]
+    assert "corob.model.cpg" in g["corob.sim.robot"] and "corob.sim.body" in g["corob.sim.robot"]
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 
@@ -179,10 +183,14 @@ def test_no_private_names_imported_across_modules():
     assert KNOWN_PRIVATE <= set(bad), f"fixed, remove from KNOWN_PRIVATE: {sorted(KNOWN_PRIVATE - set(bad))}"
 
 
-def _top(name: str) -> str:
-    """corob.evolve.engine -> evolve; corob.cpg -> cpg."""
-    parts = name.split(".")
-    return parts[1] if len(parts) > 1 else ""
+def _layer(name: str):
+    """The layer index of a core module (corob.sim.body -> simulation's), None for a naming package."""
+    if name in NAMING_PACKAGES:
+        return None
+    for i, (_, prefixes) in enumerate(LAYERS):
+        if any(name == p or name.startswith(p + ".") for p in prefixes):
+            return i
+    raise KeyError(name)
 
 
 def test_the_core_never_imports_the_app():
@@ -192,21 +200,47 @@ def test_the_core_never_imports_the_app():
 
 
 def test_every_core_module_has_a_layer_and_imports_only_downward():
-    layer_of = {mod: i for i, (_, mods) in enumerate(LAYERS) for mod in mods}
-    missing = sorted({_top(m) for m in CORE if _top(m) and _top(m) not in layer_of})
+    missing = []
+    for m in CORE:
+        try:
+            _layer(m)
+        except KeyError:
+            missing.append(m)
     assert missing == [], f"add these modules to a layer in corob/__init__.py and tests/test_structure.py: {missing}"
     bad = []
     for m, targets in _graph(CORE).items():
-        if not _top(m):
+        if _layer(m) is None:
             continue
         for t in targets:
-            if _top(t) and layer_of[_top(t)] > layer_of[_top(m)]:
+            if _layer(t) is not None and _layer(t) > _layer(m):
                 bad.append(f"{m} imports {t}")
     assert set(bad) - KNOWN_UPWARD == set(), "\n".join(sorted(set(bad) - KNOWN_UPWARD))
     assert KNOWN_UPWARD <= set(bad), f"fixed, remove from KNOWN_UPWARD: {sorted(KNOWN_UPWARD - set(bad))}"
 
 
-@pytest.mark.parametrize("package", ["corob", "corob.evolve", "app"])
+def test_the_folders_are_the_layers():
+    """A newcomer reads the layers off the tree: every core module lives in a layer's folder, except the
+    foundations, the store and the command line, which sit at the top of the package."""
+    top = {m for m in CORE if m.count(".") == 1 and not _is_package(m, CORE)}
+    assert top == {"corob.units", "corob.errors", "corob.checks", "corob.seeds", "corob.presets", "corob.cli"}
+    folders = {m.split(".")[1] for m in CORE if m.count(".") >= 2}
+    assert folders == {"model", "paper", "measures", "sim", "media", "evolve"}
+    for m in CORE:
+        if m.count(".") >= 2 and m.split(".")[1] != "paper":  # one folder, one layer
+            assert _layer(m) == _layer(".".join(m.split(".")[:2])), m
+
+
+def test_package_inits_only_name_their_modules_or_reexport_their_own():
+    """Importing corob, corob.model or corob.sim runs nothing heavy: an __init__ imports only its own submodules."""
+    for m, p in CORE.items():
+        if not _is_package(m, CORE):
+            continue
+        for target, _, line in _imports(m, p, CORE):
+            assert target.startswith(m + ".") or target in ("__future__",), f"{p.relative_to(ROOT)}:{line}: {target}"
+
+
+@pytest.mark.parametrize("package", ["corob", "corob.model", "corob.paper", "corob.measures", "corob.sim",
+                                     "corob.media", "corob.evolve", "app"])
 def test_each_package_says_what_it_exports(package):
     init = ALL[package]
     tree = ast.parse(init.read_text())

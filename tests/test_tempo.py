@@ -1,4 +1,4 @@
-"""The tempo map (corob.tempo): grids, the lock measure on known signals, and real embodied runs."""
+"""The tempo map (corob.sim.tempo): grids, the lock measure on known signals, and real embodied runs."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ import sys
 import numpy as np
 import pytest
 
-from corob import presets, tempo, units
-from corob.evaluate import evaluate_filter
-from corob.stimulus import impulse_train
+from corob import presets, units
+from corob.model.stimulus import impulse_train
+from corob.sim import tempo
+from corob.sim.evaluate import evaluate_filter
 
 
 def test_the_two_ranges_are_the_issues_grids():

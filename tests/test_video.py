@@ -39,10 +39,10 @@ def video(tmp_path_factory):
 
 
 def _run_truth():
-    """The same run, simulated here: beat times and footsteps (corob.body.Footsteps), seconds."""
-    from corob.body import Body, Footsteps
-    from corob.evaluate import constant_schedule, natural_period_s, rollout
-    from corob.stimulus import impulse_train, stimulus_period_steps
+    """The same run, simulated here: beat times and footsteps (corob.sim.body.Footsteps), seconds."""
+    from corob.model.stimulus import impulse_train, stimulus_period_steps
+    from corob.sim.body import Body, Footsteps
+    from corob.sim.evaluate import constant_schedule, natural_period_s, rollout
 
     p = presets.load("S3-4")
     body = Body(p.body)

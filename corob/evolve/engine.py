@@ -32,8 +32,8 @@ from deap import base, creator, tools
 
 from corob import __version__
 from corob.errors import UserError
-from corob.genome import ALLELE_MAX, ALLELE_MIN, CPG_LENGTH, FILTER_LENGTH, GenomeError, read_genome_file
 from corob.evolve import parallel
+from corob.model.genome import ALLELE_MAX, ALLELE_MIN, CPG_LENGTH, FILTER_LENGTH, GenomeError, read_genome_file
 
 __all__ = ["EvolutionConfig", "RunState", "evolve", "resume", "load_run", "vary", "select_nsga3",
            "eval_seed", "CHECKPOINT", "EvolutionError", "check_run_folder", "generation_ratios", "tempo_range"]
@@ -65,7 +65,7 @@ class EvolutionConfig:
     ``surrogate='disembodied'`` scores filters on the disembodied CPG (H = 1).
     ``free_swing`` (the CPG's free leg swing, measured as the evaluation measures it) turns on
     corob's gait-keeping objective, H_k Q_k min(1, swing_k / free_swing): the paper's objective
-    (``None``) is maximised by filters that silence the CPG (:func:`corob.analysis.gait_kept`).
+    (``None``) is maximised by filters that silence the CPG (:func:`corob.measures.analysis.gait_kept`).
     ``tempo`` turns on corob's broad-tempo objective: each generation draws three fresh stimulus
     ratios (:func:`generation_ratios`, seeded by seed and generation), one in each third (log) of
     the range both tempo ranges span (0.5-2.0 x T0 and 60-200 BPM), and scores the whole
@@ -96,7 +96,7 @@ class EvolutionConfig:
     def __post_init__(self):
         if self.stage not in ("cpg", "filter"):
             raise EvolutionError(f"stage must be 'cpg' or 'filter', got {self.stage!r}")
-        from corob.body import MORPHOLOGIES
+        from corob.sim.body import MORPHOLOGIES
 
         if self.body not in MORPHOLOGIES:  # checked here, not in a worker after the run folder is made
             raise EvolutionError(f"body must be one of {', '.join(sorted(MORPHOLOGIES))}, got {self.body!r}")
@@ -187,11 +187,11 @@ def measured_free_swing(cpg, body: str, surrogate: str | None) -> float:
     Disembodied for the surrogate, on the body otherwise; 0 when the CPG does not oscillate.
     """
     if surrogate == "disembodied":
-        from corob.disembodied import free_swing
+        from corob.measures.disembodied import free_swing
 
         return free_swing(cpg)
-    from corob.body import Body
-    from corob.evaluate import natural_gait
+    from corob.sim.body import Body
+    from corob.sim.evaluate import natural_gait
 
     return natural_gait(cpg, Body(body))[1]
 

@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from corob import analysis
-from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H, is_upright
 from corob.evolve import parallel
 from corob.evolve.engine import write_json_atomic, load_run, measured_free_swing
 from corob.evolve.select import select_fm, unique_genomes
+from corob.measures import analysis
+from corob.measures.analysis import MIN_SWING_RATIO, UPRIGHT_H, is_upright
 from corob.seeds import run_seeds
 
 __all__ = ["finalize", "screen_filters", "screen_tempo", "tempo_rank", "FINAL", "PICKS", "FILTER_RULE", "TEMPO_RULE"]
@@ -35,7 +35,7 @@ FILTER_RULE = (f"highest mean Q with H >= {UPRIGHT_H} and swing ratio >= {MIN_SW
 
 
 def _reeval_cpg(task):
-    from corob.evaluate import evaluate_cpg
+    from corob.sim.evaluate import evaluate_cpg
 
     cfg, alleles, seed, repeats = task
     res = evaluate_cpg(alleles, parallel.worker_body(cfg.body), seed=seed, repeats=repeats,
@@ -47,7 +47,7 @@ def _reeval_cpg(task):
 
 
 def _reeval_filter(task):
-    from corob.evaluate import FILTER_RATIOS_FINAL, evaluate_filter
+    from corob.sim.evaluate import FILTER_RATIOS_FINAL, evaluate_filter
 
     cfg, alleles, seed, repeats, free_swing = task
     # Isochronous beats (every 4th skipped), as presets record and `corob evaluate` re-measures them:
@@ -78,8 +78,8 @@ def screen_tempo(cfg, genomes, *, seed: int = 111) -> list[tuple]:
 
     The score at a ratio is the run's objective (Q times the gait kept); one batch per ratio.
     """
-    from corob.disembodied import filter_scores
-    from corob.tempo import MIN_Q
+    from corob.measures.disembodied import filter_scores
+    from corob.sim.tempo import MIN_Q
 
     ratios = tuple(float(r) for r in _tempo_screen_ratios(cfg))
     sc = filter_scores(cfg.cpg, genomes, t0_s=cfg.t0_s, ratios=ratios, seeds=[seed] * len(genomes))
@@ -89,7 +89,7 @@ def screen_tempo(cfg, genomes, *, seed: int = 111) -> list[tuple]:
 
 def _reeval_tempo(task):
     """The five-ratio re-evaluation of :func:`_reeval_filter`, plus the embodied tempo map (one run a tempo)."""
-    from corob import tempo
+    from corob.sim import tempo
 
     row = _reeval_filter(task)
     cfg, alleles, seed = task[0], task[1], task[2]
@@ -113,8 +113,8 @@ def screen_filters(cfg, genomes, *, seed: int = 111, repeats: int = 3) -> list[f
     soon scores 1 there for most of the population, so its fitness cannot tell which filters
     also entrain at 0.786 and 1.272 T0; this screen can, in one batch (about a second for 92).
     """
-    from corob.disembodied import filter_scores
-    from corob.evaluate import FILTER_RATIOS_FINAL
+    from corob.measures.disembodied import filter_scores
+    from corob.sim.evaluate import FILTER_RATIOS_FINAL
 
     per_seed = []
     for j in range(repeats):

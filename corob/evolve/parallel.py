@@ -25,8 +25,8 @@ _BODIES: dict = {}  # per worker process: compiled bodies by morphology name
 
 
 def worker_body(name: str):
-    """This process's compiled :class:`~corob.body.Body` of a morphology, built on first use."""
-    from corob.body import Body
+    """This process's compiled :class:`~corob.sim.body.Body` of a morphology, built on first use."""
+    from corob.sim.body import Body
 
     b = _BODIES.get(name)
     if b is None:
@@ -36,7 +36,7 @@ def worker_body(name: str):
 
 def evaluate_one(task) -> EvalResult:
     """Evaluate one individual: ``task = (config, generation, alleles, seed)``, config an ``EvolutionConfig``."""
-    from corob.evaluate import evaluate_cpg, evaluate_filter
+    from corob.sim.evaluate import evaluate_cpg, evaluate_filter
 
     cfg, gen, alleles, seed = task
     body = worker_body(cfg.body)
@@ -78,7 +78,7 @@ class LocalPool:
 
     def evaluate(self, cfg, gen: int, genomes: list, seeds: list) -> list[EvalResult]:
         if cfg.stage == "filter" and cfg.surrogate == "disembodied":
-            from corob.disembodied import filter_scores
+            from corob.measures.disembodied import filter_scores
 
             jitter = 0.0 if gen < cfg.noise_free_generations else cfg.jitter
             scores = filter_scores(cfg.cpg, genomes, t0_s=cfg.t0_s, ratios=cfg.ratios, seeds=seeds, jitter=jitter)

@@ -6,7 +6,7 @@ rhythm (0.63-0.93 x T0 on every preset).  Adaptive-frequency oscillators (Righet
 Ijspeert 2006) learn an input's frequency by letting the phase error drive the oscillator's
 own frequency, and keep it after the input stops.  corob does the same with one factor c on
 all of the CPG's time constants tau and T (docs/model.md §1.1): the CPG's Euler step becomes dt / c
-(:func:`corob.cpg._run`'s ``cpg_dt``), so its period scales by about c; the filter keeps its
+(:func:`corob.model.cpg._run`'s ``cpg_dt``), so its period scales by about c; the filter keeps its
 own time scale.
 
 Each gait event (the leg neuron h(u_A) of one limb crossing its mid level upwards, timed
@@ -20,7 +20,7 @@ from the onsets, with skipped beats filled in; when no onset has come for ``hold
 periods the beat is gone and c is kept (the robot walks on at the adapted tempo).
 
 Everything is causal and per decision (:meth:`TimeScaleAdapter.update`), so the real-time app
-and the evaluation run the same code through :class:`corob.robot.Robot`.
+and the evaluation run the same code through :class:`corob.sim.robot.Robot`.
 """
 
 from __future__ import annotations
@@ -242,7 +242,7 @@ class TimeScaleAdapter:
         stim = None if stimulus is None else np.asarray(stimulus).reshape(-1)
         dt = units.STEP_S
         for j in range(steps):
-            g = self._n + j  # global sample index: sample g sits at g * dt (corob.analysis's clock)
+            g = self._n + j  # global sample index: sample g sits at g * dt (corob.measures.analysis's clock)
             if stim is not None and stim[j] > 0:
                 self._onset(g * dt)
             x = x_new[j]

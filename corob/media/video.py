@@ -1,6 +1,6 @@
 """Headless videos of an evaluation: the MuJoCo offscreen renderer, frames to MP4 or a PNG strip.
 
-Rendering attaches to a run from outside (an observer of :func:`corob.evaluate.rollout`), so
+Rendering attaches to a run from outside (an observer of :func:`corob.sim.evaluate.rollout`), so
 the loop itself never touches GL.  MuJoCo picks its GL backend when it is first imported:
 on a machine without a display set ``MUJOCO_GL=egl`` (package libegl1) or ``osmesa``
 (libosmesa6) before importing corob; the ``corob render`` command does that itself.
@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from corob import units
-from corob.body import Body, make_renderer
 from corob.errors import SetupError, UserError
-from corob.evaluate import Schedule, rollout
+from corob.sim.body import Body, make_renderer
+from corob.sim.evaluate import Schedule, rollout
 
 __all__ = ["record_video", "write_frames", "check_output", "mux_audio", "add_lamp", "add_flash", "add_geom", "FORMATS",
            "BEAT_LIT_S", "FLASH_S", "LEG_RGBA"]
@@ -115,12 +115,12 @@ def record_video(genome, body: Body, schedule: Schedule, out, *, seed: int = 111
                  overlay: bool = True, sound: bool = True):
     """Run a rollout, render it from the tracking camera at ``fps``, write ``out``; returns (path, rollout).
 
-    ``adaptive``: a preset's adaptive time scale (:mod:`corob.adaptive`), as it is played.
+    ``adaptive``: a preset's adaptive time scale (:mod:`corob.model.adaptive`), as it is played.
     ``overlay``: what a person needs to see the rhythm, as in the app's window: a lamp above
     the robot lit for :data:`BEAT_LIT_S` after each impulse, a flash under each foot as it
     lands (in the leg's colour), and a strip under the 3D view with the last seconds of the
     impulses and the filtered input I_f, the four leg neurons u_A and the wavelet sync score.
-    ``sound``: an MP4 gets an audio track of :mod:`corob.sonify` (a click at each impulse, a
+    ``sound``: an MP4 gets an audio track of :mod:`corob.media.sonify` (a click at each impulse, a
     knock at each footstep, one pitch per leg), sample-accurate to the simulated time; picture
     and sound share one clock (the video's first frame is the run's start).
 
@@ -244,9 +244,9 @@ class _Track:
 
     @classmethod
     def of(cls, genome, body, schedule, **kw) -> "_Track":
-        from corob import analysis
-        from corob.body import Footsteps
-        from corob.stimulus import lowpass
+        from corob.measures import analysis
+        from corob.model.stimulus import lowpass
+        from corob.sim.body import Footsteps
 
         feet = Footsteps(body.timestep_s)
         steps: list = []
@@ -272,7 +272,7 @@ class _Track:
         flt = kw.get("filter")
         t.lowpass = np.zeros(n)
         if flt is not None and stim is not None:
-            from corob.cpg import CPG
+            from corob.model.cpg import CPG
 
             rate = CPG(genome, flt).filter.params.rate
             lp = lowpass(t.stim, rate)
@@ -379,7 +379,7 @@ def mux_audio(video: Path, wav: Path, out: Path) -> Path:
 
 def _mux_sound(video: Path, track: "_Track", duration_s: float) -> None:
     """Put the run's sound (clicks at the impulses, footsteps) into ``video`` as its AAC audio track."""
-    from corob.sonify import BEAT, mix, write_wav
+    from corob.media.sonify import BEAT, mix, write_wav
 
     events = [(float(b), BEAT) for b in track.beats] + list(track.footsteps)
     wav = video.with_name(video.stem + "-sound.wav")

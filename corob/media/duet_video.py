@@ -1,13 +1,13 @@
 """A duet on film, with its sound: the robots side by side, their footsteps in their own voices.
 
-:func:`record_duet` runs an :class:`corob.duet.Ensemble` headless, the robots deaf to each other
+:func:`record_duet` runs an :class:`corob.sim.duet.Ensemble` headless, the robots deaf to each other
 until ``couple_at_s`` and hearing each other from then on, so the film shows (and one hears) the
 two gaits drifting apart and then falling into step.  Each video frame is the display scene
-(:class:`corob.duet.Scene`) at that physics step from its tracking camera, with a flash under
+(:class:`corob.sim.duet.Scene`) at that physics step from its tracking camera, with a flash under
 each foot as it lands (the leg's colour, one shade per robot) and a caption: who is who, whether
 they hear each other, and the n:m index between the first two over the last 6 s.
 
-The sound is :func:`corob.sonify.mix` of every landing (``4 robot + leg`` kinds: each robot its
+The sound is :func:`corob.media.sonify.mix` of every landing (``4 robot + leg`` kinds: each robot its
 own voice), written as a WAV and muxed into the MP4 as an AAC track by the ffmpeg that
 imageio-ffmpeg ships (``corob render``'s own audio track is the lead's; this module needs
 nothing from it).  Everything is written under temporary names and moved into place complete.
@@ -21,14 +21,15 @@ from pathlib import Path
 
 import numpy as np
 
-from corob import duet, units
+from corob import units
 from corob.errors import SetupError, UserError
+from corob.sim import duet
 
-from corob.video import FLASH_S, LEG_RGBA, add_flash, mux_audio
+from corob.media.video import FLASH_S, LEG_RGBA, add_flash, mux_audio
 
 __all__ = ["record_duet", "mux_audio", "FLASH_S"]
 
-#: The legs' colours (CPG order, corob.video's), shaded per robot in the film.
+#: The legs' colours (CPG order, corob.media.video's), shaded per robot in the film.
 _LEG_RGB = np.array([rgba[:3] for rgba in LEG_RGBA])
 #: Sliding window of the caption's n:m index (s), refreshed every second.
 _INDEX_WINDOW_S = 6.0
@@ -56,9 +57,9 @@ def record_duet(presets, out, *, seconds: float = 30.0, couple_at_s: float = 8.0
     the first two robots over the last half of the uncoupled part and over the last half of the run,
     and the footsteps counted.
     """
-    from corob.body import make_renderer
-    from corob.sonify import footstep_kind, mix, write_wav
-    from corob.video import check_output, write_frames
+    from corob.media.sonify import footstep_kind, mix, write_wav
+    from corob.media.video import check_output, write_frames
+    from corob.sim.body import make_renderer
 
     out = check_output(out)
     if out.suffix.lower() != ".mp4":

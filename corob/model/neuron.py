@@ -5,7 +5,7 @@
 
 with h = ReLU and S(kappa (u - u0)) = 1 / (1 + exp(kappa (u - u0))), the adaptation gate.
 
-The functions here are ``@njit(inline='always')`` so the network kernels in ``corob.cpg``
+The functions here are ``@njit(inline='always')`` so the network kernels in ``corob.model.cpg``
 inline them.  ``exp`` is a vectorisable exponential (range reduction, a degree-13 polynomial
 and an exponent built by bit cast, accurate to about 1 ulp) because numba's ``math.exp``
 is a libm call that stops LLVM from vectorising the population kernel across networks.

@@ -1,13 +1,13 @@
 """The paper's analyses of its own data: upright filter, gaits, mixed models, filter scores.
 
-Pure functions over the shipped data (:mod:`corob.paperdata`, docs/model.md §8) that return
+Pure functions over the shipped data (:mod:`corob.paper.data`, docs/model.md §8) that return
 pandas DataFrames or plain dicts, so that ``notebooks/04_paper_analysis.ipynb`` stays thin
 and its numbers are tested (``tests/test_paperstats.py``).  The definitions follow the
 authors' analysis script ``paper2_results1`` as docs/model.md sections 5, 6.3, 6.4 and 10 describe it:
 
 * Upright (docs/model.md §6.3): height > 0.75 at I_DC = 0.5 and at I_DC = 1, and period > 0, from
   ``cpg_{,short_}alldata_5runs_forward.txt``.
-* Gait (docs/model.md §6.3): :func:`corob.analysis.gait_labels` of (corrmax, corrind) at I_DC = 0.5.
+* Gait (docs/model.md §6.3): :func:`corob.measures.analysis.gait_labels` of (corrmax, corrind) at I_DC = 0.5.
 * Mixed model of F3 (docs/model.md §6.4): ``F3 ~ diffperiod + diffcorr + sumcorr + sumperiod`` with the
   evolution run (replicate) as random intercept; the predictors are defined once, in
   :func:`add_predictors`.
@@ -18,7 +18,7 @@ authors' analysis script ``paper2_results1`` as docs/model.md sections 5, 6.3, 6
   :func:`period_flexibility`, :func:`champion_table`, :func:`filter_ols`.
 
 pandas and statsmodels belong to the ``notebooks`` extra: they are imported inside the
-functions, so ``import corob.paperstats`` needs neither.
+functions, so ``import corob.paper.stats`` needs neither.
 """
 
 from __future__ import annotations
@@ -29,9 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from corob import analysis, paperdata
 from corob.errors import UserError
-from corob.genome import read_genome_file, read_grid
+from corob.measures import analysis
+from corob.model.genome import read_genome_file, read_grid
+from corob.paper import data as paperdata
 
 __all__ = [
     "ALLDATA_COLUMNS",
@@ -83,7 +84,7 @@ def _pd():
     try:
         import pandas as pd
     except ImportError as e:  # pragma: no cover - the notebooks extra is missing
-        raise ImportError("corob.paperstats needs pandas: pip install 'corob[notebooks]'") from e
+        raise ImportError("corob.paper.stats needs pandas: pip install 'corob[notebooks]'") from e
     return pd
 
 
@@ -278,7 +279,7 @@ def mixed_models(df) -> dict:
 def period_flexibility(period_grid, *, no_period: float = 0.0) -> float:
     """dT/dI_DC in s per unit drive: (T(I=0.7) - T(I=0.5)) / 0.2 at theta_C = 0 (docs/model.md §6.4).
 
-    ``period_grid``: shape (21, 9), the grid of :func:`corob.genome.read_grid` (s).  Undoes a
+    ``period_grid``: shape (21, 9), the grid of :func:`corob.model.genome.read_grid` (s).  Undoes a
     period jump between the two cells: a relative change below -0.4 means T(0.7) halved
     (a period doubling was missed), so T(0.7) is doubled; above 0.8 it doubled, so it is halved.
     With no period at I = 0.5 the script set the slope to 0; ``no_period`` is what is returned.

@@ -403,7 +403,7 @@ def read_genome_file(path) -> GenomeFile:
         return _read_json(path, text)
     family = _family(path.name)
     if family == "grid":
-        raise GenomeError(f"{path}: is a parameter grid (use corob.genome.read_grid), not a genome file")
+        raise GenomeError(f"{path}: is a parameter grid (use corob.model.genome.read_grid), not a genome file")
     lines = text.splitlines()
     gen_at = next((i for i, l in enumerate(lines) if l.startswith("gen")), None)
     header, logbook = {}, []

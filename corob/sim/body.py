@@ -25,7 +25,7 @@ Frames and signs (docs/model.md §11.2 items 4 and 5), stated once here:
 * One action unit is 90 degrees (:func:`corob.units.action_to_rad`).
 
 Control rate against physics rate: one 0.1 s decision is ``Body.substeps`` physics steps
-(checked to be a whole number).  The controller (:class:`corob.robot.Robot`) runs its 12 CPG
+(checked to be a whole number).  The controller (:class:`corob.sim.robot.Robot`) runs its 12 CPG
 steps, then moves the leg and knee targets from the old command to the new one in a few equal
 steps across the decision's physics steps, writing those actuators' ``ctrl`` between ``mj_step``
 calls (:meth:`Body.set_targets` sets a whole pose at once: reset, tests, benchmarks).
@@ -275,7 +275,7 @@ def nominal_pose(morph: Morphology) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 def standing_pose(body_params, theta_c: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A genome's zero pose (hip, leg, knee), rad, each shape (4,), limbs LH, RH, LF, RF.
 
-    ``body_params`` is a :class:`corob.genome.BodyParams` (action units); ``theta_c`` is the
+    ``body_params`` is a :class:`corob.model.genome.BodyParams` (action units); ``theta_c`` is the
     centre-of-mass command in action units, added to the leg angle (docs/model.md §2.2).  The hip
     angle is the same number on all four limbs: the joint axes do the mirroring.
     """
@@ -554,7 +554,7 @@ class Body:
         self.root_qpos_adr = int(m.jnt_qposadr[root])
         self.root_dof_adr = int(m.jnt_dofadr[root])
         if (self.actuator_ids < 0).any() or (self.foot_geom_ids < 0).any():
-            raise RuntimeError("corob.body: the built model lacks an actuator or foot geom (a builder bug)")
+            raise RuntimeError("corob.sim.body: the built model lacks an actuator or foot geom (a builder bug)")
         self._hip_act, self._leg_act, self._knee_act = self.actuator_ids
         self._foot_rank = np.full(m.ngeom, -1)
         self._foot_rank[self.foot_geom_ids] = np.arange(4)

@@ -2,14 +2,14 @@
 impulse for the others' filters, and the measures of how their gaits lock.
 
 The paper ends with this as future work: CPGs that entrain to one another through the rhythm
-they produce.  Here each robot is a :class:`corob.robot.Robot` on its own
-:class:`corob.body.Body`, and every decision:
+they produce.  Here each robot is a :class:`corob.sim.robot.Robot` on its own
+:class:`corob.sim.body.Body`, and every decision:
 
 1. each robot's filter gets the impulses of the footsteps it heard (and of a person's taps, if
    any), at the CPG steps they fall in;
-2. each robot runs its 0.1 s decision, the :class:`~corob.body.StepRecorder` noting the feet
+2. each robot runs its 0.1 s decision, the :class:`~corob.sim.body.StepRecorder` noting the feet
    after every physics step (5 ms);
-3. the footsteps (:class:`corob.body.Footsteps`: a landing after ``MIN_AIR_S`` in the air) of the
+3. the footsteps (:class:`corob.sim.body.Footsteps`: a landing after ``MIN_AIR_S`` in the air) of the
    counted feet (:class:`Coupling`, ``feet``) become onsets for the
    robots that hear this one, ``DECISION_S + delay_s`` after they happened.
 
@@ -32,10 +32,10 @@ holding N copies side by side (an ``MjSpec`` composition with prefixed names) an
 robot's ``qpos`` into it; it is never stepped.
 
 Measures (:func:`pair_locking`, :func:`scores`): each robot's gait events are the peaks of the
-step difference of its LH leg signal, one per gait cycle (:func:`corob.analysis.event_times`, as
-:func:`corob.analysis.limb_locking` uses them); the n:m locking index of robot a's events
-against robot b's (:func:`corob.analysis.nm_locking`, b's events as the "stimulus") and the PLV
-of a's events in b's cycle (:func:`corob.analysis.phase_locking_value`).
+step difference of its LH leg signal, one per gait cycle (:func:`corob.measures.analysis.event_times`, as
+:func:`corob.measures.analysis.limb_locking` uses them); the n:m locking index of robot a's events
+against robot b's (:func:`corob.measures.analysis.nm_locking`, b's events as the "stimulus") and the PLV
+of a's events in b's cycle (:func:`corob.measures.analysis.phase_locking_value`).
 """
 
 from __future__ import annotations
@@ -45,9 +45,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from corob import analysis, units
-from corob.body import LIMBS, Footsteps, StepRecorder, build_mjcf
+from corob import units
 from corob.errors import UserError
+from corob.measures import analysis
+from corob.sim.body import LIMBS, Footsteps, StepRecorder, build_mjcf
 
 __all__ = [
     "TOPOLOGIES",
@@ -212,7 +213,7 @@ class EnsembleFrame:
 class Ensemble:
     """N robots that hear each other's footsteps, stepped one decision at a time.
 
-    ``robots``: :class:`~corob.robot.Robot` each on its own :class:`~corob.body.Body` (a body
+    ``robots``: :class:`~corob.sim.robot.Robot` each on its own :class:`~corob.sim.body.Body` (a body
     shared by two robots is refused: they would step one MjData twice).  Call :meth:`reset`,
     then :meth:`frame` per decision.
     """
@@ -240,7 +241,7 @@ class Ensemble:
         self._heard = [_Heard(coupling.refractory_s) for _ in self.robots]
         self._tr_u = [np.empty((units.STEPS_PER_DECISION, 12, 1)) for _ in self.robots]
         self._mask = coupling.foot_mask
-        # What counts as a footstep: corob.body's one rule (a landing after MIN_AIR_S in the air), as
+        # What counts as a footstep: corob.sim.body's one rule (a landing after MIN_AIR_S in the air), as
         # the window and the sound count them.
         self._steps = [Footsteps(r.body.timestep_s) for r in self.robots]
         self.frame_index = 0
@@ -354,13 +355,13 @@ def run(robots, duration_s: float, *, coupling: Coupling = Coupling(), seeds=Non
 
 
 def adaptive_robots(natural_periods_s, which="auto", hears=None) -> tuple:
-    """Which robots retune their CPG's time scale to what they hear (:mod:`corob.adaptive`).
+    """Which robots retune their CPG's time scale to what they hear (:mod:`corob.model.adaptive`).
 
     ``which``: ``"auto"`` (every robot that hears a robot with a longer natural period: the
     faster ones slow down to meet the slower; ``hears`` is :func:`hearing`'s matrix, None: all
     hear all), ``"none"``, ``"all"``, or an iterable of robot indices.  Why auto is the default: a filter pulls its CPG to slower beats
     far more easily than to faster ones (every preset's filter fails at beats a little faster
-    than its own rhythm, :mod:`corob.adaptive`), so two fixed CPGs with natural periods 0.233 and
+    than its own rhythm, :mod:`corob.model.adaptive`), so two fixed CPGs with natural periods 0.233 and
     0.333 s never lock (measured over 40 s, second half: nm_index mostly 0.1-0.3, at most 0.72, at
     every coupling 0.5-1.5 and delay 0-0.16 s, one foot or all four); with the faster one adapting
     they lock 1:1 (nm_index 0.95-1.0 over six seeds at coupling 0.5).  Both adapting chase each
@@ -386,14 +387,14 @@ def adaptive_robots(natural_periods_s, which="auto", hears=None) -> tuple:
 
 
 def ensemble_robots(presets, adaptive="auto", coupling: Coupling | None = None):
-    """One :class:`~corob.robot.Robot`, each on its own :class:`~corob.body.Body`, per
+    """One :class:`~corob.sim.robot.Robot`, each on its own :class:`~corob.sim.body.Body`, per
     :class:`corob.presets.Preset` (a preset may appear more than once); the robots named by
     :func:`adaptive_robots` get corob's adaptive time scale, with the preset's T0 as its base
     period (a preset's own play mode, if it has one, is kept); ``coupling`` says who hears whom for
     ``"auto"`` (None: all hear all).  Returns (robots, adaptive indices)."""
-    from corob.adaptive import AdaptiveTimeScale
-    from corob.body import Body
-    from corob.robot import Robot
+    from corob.model.adaptive import AdaptiveTimeScale
+    from corob.sim.body import Body
+    from corob.sim.robot import Robot
 
     presets = list(presets)
     which = adaptive_robots([p.t0_s for p in presets], adaptive,
@@ -421,7 +422,7 @@ def gait_events(u, *, t0_s: float = 0.0, limb: int = 0) -> np.ndarray:
 
 def gait_period_s(u, *, t0_s: float = 0.0) -> float:
     """A robot's gait period (s): the median interval of its gait events (:func:`gait_events`), 0
-    without two events.  Unlike the autocorrelation lag (:func:`corob.analysis.period_s`) it does not
+    without two events.  Unlike the autocorrelation lag (:func:`corob.measures.analysis.period_s`) it does not
     jump to a multiple when a filter's pulses make every other cycle a little different."""
     ev = gait_events(u, t0_s=t0_s)
     return float(np.median(np.diff(ev))) if ev.size >= 2 else 0.0
@@ -532,7 +533,7 @@ class Scene:
     shown at its own position minus a drift that follows it with this time constant (updated per
     physics step by :meth:`qpos_steps`), which brings it slowly back to its lane while every step,
     stride and turn within a few seconds is shown as simulated.  The physics never sees this.  :meth:`qpos` maps each robot's
-    own qpos into the scene's.  Looks like a :class:`~corob.body.Body` where a window needs it
+    own qpos into the scene's.  Looks like a :class:`~corob.sim.body.Body` where a window needs it
     (``model``, ``data``, ``timestep_s``, ``base_body_id`` = the centre, ``morphology``,
     ``foot_geom_ids`` (4 n,) robot-major, ``substeps``).
     """

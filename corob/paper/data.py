@@ -12,8 +12,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from corob.genome import CPGGenome, GenomeFile, read_genome_file
 from corob.errors import UserError
+from corob.model.genome import CPGGenome, GenomeFile, read_genome_file
 
 __all__ = ["DATA_DIR", "path", "Champion", "champions", "cpg_alldata", "evolution_final"]
 

@@ -1,6 +1,6 @@
 """Plain NumPy implementation of the CPG and filter step, written term by term from docs/model.md §1.2 and 3.
 
-It is the slow reference that the compiled kernels of ``corob.cpg`` are tested and
+It is the slow reference that the compiled kernels of ``corob.model.cpg`` are tested and
 benchmarked against; nothing in the library's hot paths uses it.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from corob import units
-from corob.genome import CPGParams, FilterParams, IMPULSE_HEIGHT
+from corob.model.genome import CPGParams, FilterParams, IMPULSE_HEIGHT
 
 
 def _h(x):

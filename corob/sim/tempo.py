@@ -2,14 +2,14 @@
 
 A person tapping or playing music picks the tempo, not the robot, so a preset is only as good
 as the share of tempos it locks to.  :func:`tempo_map` sweeps stimulus periods embodied, each
-run exactly as the filter evaluation runs one (:func:`corob.evaluate.stimulated_run`: 40 s at
+run exactly as the filter evaluation runs one (:func:`corob.sim.evaluate.stimulated_run`: 40 s at
 I_DC 0.5, every 4th beat skipped, run i of a tempo seeded seed + 3i, + 1, + 2), so a tempo at
 ratio r gives the numbers ``evaluate_filter(..., ratios=(r,), repeats=R)`` gives, and the same
 seeds give the same map.
 
 Per tempo, over the repeats (medians):
 
-* **locked**: upright (H >= 0.75, :func:`corob.analysis.is_upright`), keeping at least half its free swing (swing ratio >= 0.5)
+* **locked**: upright (H >= 0.75, :func:`corob.measures.analysis.is_upright`), keeping at least half its free swing (swing ratio >= 0.5)
   and Q >= 0.9 (the gait's period a multiple of half the beat period to within about 1 %);
 * **n:m**: n gait cycles per m beats, read from the steps themselves: with every 4th beat
   skipped the forcing repeats every 4 beats, and a locked gait's steps repeat with it
@@ -30,9 +30,10 @@ from fractions import Fraction
 
 import numpy as np
 
-from corob import analysis, units
-from corob.analysis import MIN_SWING_RATIO
+from corob import units
 from corob.errors import UserError
+from corob.measures import analysis
+from corob.measures.analysis import MIN_SWING_RATIO
 from corob.seeds import run_seeds
 
 __all__ = ["Tempo", "TempoPoint", "TempoMap", "ratio_tempos", "bpm_tempos", "parse_ratio_range",
@@ -159,7 +160,7 @@ def gait_lock(u, train) -> GaitLock:
     """n:m, lock period and beats to lock of a stimulated run: ``u`` (steps, 4, 3), ``train`` (steps,).
 
     The beats' pattern (every 4th skipped: it repeats every 4 beats) sets the forcing period
-    L.  Per limb, the gait events (:func:`corob.analysis.event_times` of Re z_i from the first
+    L.  Per limb, the gait events (:func:`corob.measures.analysis.event_times` of Re z_i from the first
     impulse on) are locked when, over the last 40 % of the run, q events span j L (j = 1..4) to
     within two CPG steps; then q : beats per L, reduced, is its n:m, and it settled at the
     first event after which the gait period averaged over the pattern stays within one CPG
@@ -280,12 +281,12 @@ def tempo_map(cpg, filter, body="normal", *, tempos=None, t0_s: float | None = N
               repeats: int = 3, adaptive=None, name: str = "", frames: int = 400) -> TempoMap:
     """Sweep ``tempos`` (default: both ranges) embodied and score each as the filter evaluation does.
 
-    ``t0_s``: the natural period (default: measured, :func:`corob.evaluate.natural_gait`);
-    ``adaptive``: the play mode's :class:`corob.adaptive.AdaptiveTimeScale`, or None.  Run i
+    ``t0_s``: the natural period (default: measured, :func:`corob.sim.evaluate.natural_gait`);
+    ``adaptive``: the play mode's :class:`corob.model.adaptive.AdaptiveTimeScale`, or None.  Run i
     of every tempo is seeded seed + 3i (CPG), + 1 (filter), + 2 (jitter, none here).
     """
-    from corob.body import Body
-    from corob.evaluate import natural_gait, sigma0, stimulated_run
+    from corob.sim.body import Body
+    from corob.sim.evaluate import natural_gait, sigma0, stimulated_run
 
     if filter is None:
         raise UserError("a tempo map needs a filter: only a filter hears the beats")
@@ -335,7 +336,7 @@ def preset_tempo_map(preset, *, tempos=None, seed: int | None = None, repeats: i
     """:func:`tempo_map` of a preset, played as the preset says (its filter and any adaptive mode).
 
     ``adaptive="preset"`` uses the preset's play mode; None forces the fixed CPG (the filter
-    alone), an :class:`~corob.adaptive.AdaptiveTimeScale` tries another.  The preset's T0.
+    alone), an :class:`~corob.model.adaptive.AdaptiveTimeScale` tries another.  The preset's T0.
     """
     if adaptive == "preset":
         adaptive = preset.adaptive
@@ -464,9 +465,9 @@ def after_the_beats(cpg, filter, body="normal", *, t0_s: float, ratio: float, on
     stays within 5 % of the period it locked at for at least 4 s (the point of the mode).
     Periods are the median interval between the steps of all four limbs in each window.
     """
-    from corob.body import Body
-    from corob.evaluate import constant_schedule, rollout
-    from corob.stimulus import impulse_train
+    from corob.model.stimulus import impulse_train
+    from corob.sim.body import Body
+    from corob.sim.evaluate import constant_schedule, rollout
 
     b = body if isinstance(body, Body) else Body(body)
     frames = int(round(total_s / units.DECISION_S))

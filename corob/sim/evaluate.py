@@ -1,6 +1,6 @@
 """The embodied evaluation: schedules, runs and scores of a robot (docs/model.md §4, 5).
 
-A run (:func:`rollout`) steps a :class:`corob.robot.Robot` through a :class:`Schedule` of
+A run (:func:`rollout`) steps a :class:`corob.sim.robot.Robot` through a :class:`Schedule` of
 per-decision I_DC and theta_C, recording the base's pose before every decision and the
 neurons after every CPG step.  Small pure functions turn a run into stage measures and
 fitness terms, so each term can be checked on synthetic stage measurements.
@@ -18,14 +18,15 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from corob import analysis, checks, units
-from corob.analysis import UPRIGHT_H, FilterResult
+from corob import checks, units
 from corob.errors import UserError
-from corob.body import Body
-from corob.cpg import CPG
-from corob.robot import RAMP_FRAMES, Robot
+from corob.measures import analysis
+from corob.measures.analysis import UPRIGHT_H, FilterResult
+from corob.model.cpg import CPG
+from corob.model.stimulus import impulse_train, stimulus_period_steps
 from corob.seeds import run_seeds
-from corob.stimulus import impulse_train, stimulus_period_steps
+from corob.sim.body import Body
+from corob.sim.robot import RAMP_FRAMES, Robot
 
 __all__ = [
     "Schedule",
@@ -147,7 +148,7 @@ class Rollout:
 def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, stimulus=None,
             filter_seed: int | None = None, interp_chunks: int = 4, observer=None,
             observe_every: int | None = None, detail: bool = False, adaptive=None) -> Rollout:
-    """Run the controller-body loop (:class:`corob.robot.Robot`) for ``schedule.frames`` decisions.
+    """Run the controller-body loop (:class:`corob.sim.robot.Robot`) for ``schedule.frames`` decisions.
 
     ``genome``: CPG genome or alleles; ``filter``: filter genome, alleles or None; ``stimulus``:
     per-CPG-step impulse train of length >= 12 x frames (needs a filter).  ``seed`` seeds the
@@ -157,7 +158,7 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
     (default: once per decision), e.g. to render a video.  ``detail`` also records joint
     angles and foot contacts every frame (the evaluation does not need them).  Stops early,
     recording the reason, if the simulation goes unstable.  ``adaptive``: the adaptive time
-    scale of a preset's play mode (:class:`corob.adaptive.AdaptiveTimeScale`) or None.
+    scale of a preset's play mode (:class:`corob.model.adaptive.AdaptiveTimeScale`) or None.
     """
     robot = Robot(genome, body, filter, interp_chunks, adaptive=adaptive)
     frames = schedule.frames
@@ -343,7 +344,7 @@ def evaluate_cpg(genome, body="normal", *, seed: int = 111, repeats: int = 3,
     """F1..F4 of a CPG genome on a body: the median over ``repeats`` evaluations with seeds seed, seed+1, ...
 
     ``theta_c_amplitude`` defaults to the body's (0.05 action units for the MuJoCo bodies;
-    the paper's 0.015 is :data:`corob.body.PAPER_THETA_C`).
+    the paper's 0.015 is :data:`corob.sim.body.PAPER_THETA_C`).
     """
     seed = checks.SEED.check(seed, "seed")
     repeats = checks.REPEATS.check(repeats, "repeats")
@@ -404,8 +405,8 @@ def stimulated_run(genome, filter, body: Body, period_steps: int, ratio: float, 
     A ``frames``-decision run at I_DC 0.5, theta_C 0, impulses every ``period_steps`` CPG steps
     with every ``skip_every``-th skipped; ``seed`` is the run's, its CPG, filter and jitter seeded by
     :func:`corob.seeds.run_seeds`.  ``adaptive``: the play mode's adaptive time scale
-    (:class:`corob.adaptive.AdaptiveTimeScale`) or None.  :func:`evaluate_filter` and the tempo
-    map (:mod:`corob.tempo`) both score runs here, so the same seeds give the same numbers.
+    (:class:`corob.model.adaptive.AdaptiveTimeScale`) or None.  :func:`evaluate_filter` and the tempo
+    map (:mod:`corob.sim.tempo`) both score runs here, so the same seeds give the same numbers.
     """
     sched = constant_schedule(0.5, 0.0, frames)
     s = run_seeds(seed)
@@ -430,7 +431,7 @@ def evaluate_filter(genome, filter, body="normal", *, t0_s: float, ratios=FILTER
     theta_C 0, impulses every round(ratio * T0) CPG steps with every 4th skipped.
     H = mean normalised height; T_out from the neurons with lags up to 2.25 x the stimulus
     period; Q = 1 / (1 + |round(r) - r| / 0.1 + sigma_0 / 0.1), r = 2 T_out / T_in.
-    ``adaptive``: the preset's adaptive time scale (:mod:`corob.adaptive`), None for a fixed CPG.
+    ``adaptive``: the preset's adaptive time scale (:mod:`corob.model.adaptive`), None for a fixed CPG.
     """
     t0_s = checks.T0_S.check(t0_s, "t0_s")
     if isinstance(ratios, (str, bytes)) or not hasattr(ratios, "__iter__"):

@@ -71,7 +71,7 @@ def click(sample_rate: float, duration_s: float = 0.012) -> np.ndarray:
     return (0.5 * x / np.abs(x).max()).astype(np.float32)
 
 
-#: Robots that hear each other (:mod:`corob.duet`) each get their own footstep voice, so a duet can be
+#: Robots that hear each other (:mod:`corob.sim.duet`) each get their own footstep voice, so a duet can be
 #: heard as two walkers: voice v's pitches are FOOTSTEP_HZ times VOICE_PITCH[v], and its overtone
 #: (the second partial's multiple and level) is VOICE_OVERTONE[v].  Voice 0 is the solo robot's sound.
 VOICE_PITCH = (1.0, 1.5, 0.75, 2.0, 1.25, 0.6, 1.75, 0.9)
@@ -143,7 +143,7 @@ class _Waves:
             return self.beat
         if 0 <= kind < 4:
             return self.steps[kind]
-        if kind not in self._voices:  # another robot's feet (corob.duet), made when first heard
+        if kind not in self._voices:  # another robot's feet (corob.sim.duet), made when first heard
             self._voices[kind] = waveform(self.rate, kind)
         return self._voices[kind]
 

@@ -4,7 +4,7 @@ One decision (docs/model.md §2.2-2.4), in :meth:`Robot.frame`:
 
 1. the body's tilt at its start (:meth:`Body.tilt`) gives the feedback into neurons A and B
    (docs/model.md §2.4);
-2. the CPG side (:class:`corob.cpg.Controller`) runs its 12 steps, with the filter and this
+2. the CPG side (:class:`corob.model.cpg.Controller`) runs its 12 steps, with the filter and this
    decision's 12 stimulus samples, and turns the change of h(u_A), h(u_B) over the decision
    into leg and knee targets (``2 ramp S0(2 amp (old - new)) + zero``, plus theta_C on the leg;
    1 action unit = 90 degrees; no left/right sign flip, as the body is mirror-symmetric,
@@ -20,7 +20,7 @@ Step 3's ramp is corob's choice: the reference's Unity joints got a new target e
 that jump (up to 0.9 rad at the knee) drive the stiff servo into impacts: on the paper's 38
 champions 29 stay upright with jumps, 34 with 4-step ramps (``benchmarks``/tests record it).
 
-The evaluation (:mod:`corob.evaluate`) and the real-time app both step a :class:`Robot`, so
+The evaluation (:mod:`corob.sim.evaluate`) and the real-time app both step a :class:`Robot`, so
 what a user plays with is exactly what was evolved and scored.
 """
 
@@ -31,8 +31,8 @@ import math
 import numpy as np
 
 from corob import units
-from corob.body import Body, standing_pose
-from corob.cpg import BURN_IN_STEPS, CPG, Controller
+from corob.model.cpg import BURN_IN_STEPS, CPG, Controller
+from corob.sim.body import Body, standing_pose
 
 __all__ = ["Robot", "RAMP_FRAMES", "BURN_IN_STEPS"]
 
@@ -41,7 +41,7 @@ RAMP_FRAMES = 20
 
 
 class Robot:
-    """A CPG genome (and optional filter) driving a compiled :class:`~corob.body.Body`.
+    """A CPG genome (and optional filter) driving a compiled :class:`~corob.sim.body.Body`.
 
     ``Robot(genome, body, filter=None, interp_chunks=4)``; call :meth:`reset` before the first
     :meth:`frame`.  After a frame, ``u`` (12, 1) holds the CPG state in the kernel layout
@@ -60,7 +60,7 @@ class Robot:
         self.interp_chunks = interp_chunks
         self._lk_ids = np.concatenate([body.actuator_ids[1], body.actuator_ids[2]])
         self.frame_index = 0
-        # corob's adaptive time scale (corob.adaptive), None for the paper's fixed CPG: c on the
+        # corob's adaptive time scale (corob.model.adaptive), None for the paper's fixed CPG: c on the
         # CPG's time constants, retuned from the beats each decision.
         self.adaptive = adaptive
         self._adapter = None

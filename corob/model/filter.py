@@ -1,6 +1,6 @@
 """The 6-neuron input filter between the stimulus and the CPG interneurons (docs/model.md §3).
 
-The filter's dynamics are stepped inside the CPG kernel (``corob.cpg``), because docs/model.md §3.2
+The filter's dynamics are stepped inside the CPG kernel (``corob.model.cpg``), because docs/model.md §3.2
 couples the two within one step: the filter steps first, then its new state's output
 ``M h(u - 0.15)`` enters the interneurons in the same CPG step.  This module owns what is
 the filter's alone: its packed parameter vector and its seeded initial state.
@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from corob import units
-from corob.genome import FilterGenome, FilterParams
+from corob.model.genome import FilterGenome, FilterParams
 
 __all__ = ["N_FILTER", "FILTER_PACK_SIZE", "as_filter_genome", "pack_filter", "initial_filter_state"]
 

@@ -2,7 +2,7 @@
 
 Pure functions, arrays in, arrays or floats out, no I/O.  Neuron traces ``u`` have shape
 ``(steps, 4, 3)``: limbs 0=LH, 1=RH, 2=LF, 3=RF; neurons 0=A, 1=B, 2=IN, as returned by
-``corob.cpg.CPG.record`` (``u[k]`` is the state after k+1 steps).  Sample k of a trace and
+``corob.model.cpg.CPG.record`` (``u[k]`` is the state after k+1 steps).  Sample k of a trace and
 of a stimulus train both sit at time ``k * dt_s``; every conversion between steps, seconds
 and CPG time units goes through :mod:`corob.units`.
 
@@ -618,7 +618,7 @@ def is_upright(height, min_height: float = UPRIGHT_H) -> bool:
 
     It is the paper's rule for filters (docs/model.md §5, "all >= 0.75"); the paper's count of upright
     CPGs in its own data (strictly above 0.75, docs/model.md §6.3) is reproduced by
-    :func:`corob.paperstats.upright_mask` only.  False for an empty sequence or a NaN height.
+    :func:`corob.paper.stats.upright_mask` only.  False for an empty sequence or a NaN height.
     """
     h = np.atleast_1d(np.asarray(height, dtype=np.float64))
     return bool(h.size) and bool(np.all(h >= min_height))
@@ -647,9 +647,9 @@ def gait_kept(swing, free_swing) -> float:
 class FilterResult:
     """A filter's scores per stimulus ratio (docs/model.md §5): the medians of H, T_out (s), Q and the leg swing.
 
-    The embodied evaluation (:func:`corob.evaluate.evaluate_filter`) fills it from runs on a body, with
-    ``runs`` its :class:`~corob.evaluate.FilterRun` records; the disembodied surrogate
-    (:func:`corob.disembodied.filter_scores`) from the CPG alone, with H = 1 (no body) and no runs.
+    The embodied evaluation (:func:`corob.sim.evaluate.evaluate_filter`) fills it from runs on a body, with
+    ``runs`` its :class:`~corob.sim.evaluate.FilterRun` records; the disembodied surrogate
+    (:func:`corob.measures.disembodied.filter_scores`) from the CPG alone, with H = 1 (no body) and no runs.
     """
 
     ratios: tuple

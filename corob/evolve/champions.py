@@ -16,9 +16,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from corob import analysis
-from corob.analysis import MIN_SWING_RATIO, UPRIGHT_H
-from corob.genome import CPGGenome, FilterGenome
+from corob.measures import analysis
+from corob.measures.analysis import MIN_SWING_RATIO, UPRIGHT_H
+from corob.model.genome import CPGGenome, FilterGenome
 from corob.presets import Preset, PresetError, entrains_upright, load, paper_best_filter
 
 __all__ = ["measure", "record_tempo", "build_adaptive_preset", "build_paper_presets", "build_run_presets"]
@@ -30,8 +30,8 @@ def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_re
     import numpy as np
 
     from corob import __version__
-    from corob.body import Body
-    from corob.evaluate import FILTER_RATIOS_FINAL, evaluate_cpg, evaluate_filter, natural_gait
+    from corob.sim.body import Body
+    from corob.sim.evaluate import FILTER_RATIOS_FINAL, evaluate_cpg, evaluate_filter, natural_gait
 
     ratios = FILTER_RATIOS_FINAL if ratios is None else ratios
     b = Body(body)
@@ -56,9 +56,9 @@ def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_re
 
 
 def record_tempo(name: str, *, repeats: int = 3) -> Path:
-    """Measure preset ``name``'s tempo map as it is played (:func:`corob.tempo.preset_tempo_map`, both
+    """Measure preset ``name``'s tempo map as it is played (:func:`corob.sim.tempo.preset_tempo_map`, both
     ranges, seed 111) and record it in its file under ``"tempo"`` (the other fields are kept)."""
-    from corob import tempo
+    from corob.sim import tempo
 
     p = load(name)
     tm = tempo.preset_tempo_map(p, repeats=repeats)
@@ -72,13 +72,14 @@ def build_adaptive_preset(name: str, out_dir=None, *, settings=None, repeats: in
     """``out_dir/<name>-adaptive.json`` (default: beside preset ``name``): it, played with corob's adaptive time scale.
 
     The same CPG and filter; ``play.adaptive`` holds ``settings`` (default
-    :class:`corob.adaptive.AdaptiveTimeScale` with the preset's T0 as its base period); the
+    :class:`corob.model.adaptive.AdaptiveTimeScale` with the preset's T0 as its base period); the
     filter scores and the tempo map are measured as it is played.
     """
     from dataclasses import replace
 
-    from corob import __version__, tempo
-    from corob.adaptive import AdaptiveTimeScale
+    from corob import __version__
+    from corob.model.adaptive import AdaptiveTimeScale
+    from corob.sim import tempo
 
     src = load(name)
     if src.filter is None or not src.t0_s:
@@ -89,7 +90,7 @@ def build_adaptive_preset(name: str, out_dir=None, *, settings=None, repeats: in
     p = replace(src, name=f"{name}-adaptive", filter_scores=m["filter_scores"],
                 play={"adaptive": settings.to_json()}, path=None,
                 provenance={"source": f"{src.provenance.get('source', name)}; preset {name} played with corob's "
-                                      f"adaptive time scale (corob.adaptive)",
+                                      f"adaptive time scale (corob.model.adaptive)",
                             "command": f"corob presets --adaptive {name}", "seed": 111,
                             "corob_version": __version__, "from": src.provenance},
                 notes=f"{name}'s CPG and filter; the CPG's time scale adapts to the beat (play.adaptive).")
@@ -105,7 +106,8 @@ def build_paper_presets(out_dir, *, seed: int = 111, repeats: int = 5, names=Non
     """
     import numpy as np
 
-    from corob import __version__, paperdata
+    from corob import __version__
+    from corob.paper import data as paperdata
 
     out_dir = Path(out_dir)
     written = []
@@ -182,11 +184,11 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
     if objective not in ("gait", "tempo"):
         raise ValueError(f"objective must be 'gait' or 'tempo', not {objective!r}")
     from corob import __version__
-    from corob.body import Body
-    from corob.evaluate import natural_period_s
     from corob.evolve import EvolutionConfig, evolve, load_run, resume
     from corob.evolve.engine import measured_free_swing
     from corob.evolve.final import PICKS, finalize
+    from corob.sim.body import Body
+    from corob.sim.evaluate import natural_period_s
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     state = load_run(run_dir)
@@ -236,7 +238,7 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
         if objective == "tempo":
             from dataclasses import replace
 
-            from corob import tempo
+            from corob.sim import tempo
 
             preset = replace(preset, tempo=tempo.coverage_record(tempo.preset_tempo_map(preset, repeats=3)))
         written.append(preset.save(out_dir / f"{preset.name}.json"))

@@ -32,10 +32,10 @@ import numpy as np
 from numba import njit
 
 from corob import units
-from corob.filter import FILTER_PACK_SIZE, N_FILTER, as_filter_genome, initial_filter_state, pack_filter
-from corob.genome import (FILTER_A, FILTER_B, FILTER_GAMMA, FILTER_KAPPA, FILTER_THRESHOLD, FILTER_U0,
+from corob.model.filter import FILTER_PACK_SIZE, N_FILTER, as_filter_genome, initial_filter_state, pack_filter
+from corob.model.genome import (FILTER_A, FILTER_B, FILTER_GAMMA, FILTER_KAPPA, FILTER_THRESHOLD, FILTER_U0,
                           IMPULSE_HEIGHT, CPGGenome, CPGParams, GenomeError)
-from corob.neuron import du_dtau, dv_dtau, relu
+from corob.model.neuron import du_dtau, dv_dtau, relu
 
 __all__ = [
     "N_LIMBS",
@@ -157,7 +157,7 @@ def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, u
     neuron-major with the network index innermost, which LLVM vectorises across networks.  ``coupled=False``
     steps the filter without feeding the CPG (the reference's embodied burn-in, docs/model.md §11.1 item 5).
     ``cpg_dt``: the CPG's Euler step in CPG units, dt / c for a time scale c on all of its tau and T
-    (corob's adaptive mode, :mod:`corob.adaptive`); the filter always steps by dt.  ``tr_lp``
+    (corob's adaptive mode, :mod:`corob.model.adaptive`); the filter always steps by dt.  ``tr_lp``
     (steps, B), if given with ``record``, receives the low-pass I_f after each step.
     """
     nb = u.shape[1]
@@ -360,7 +360,7 @@ def _decide(side, front, gains, u, v, cp, fu, fv, lp, fp, has_filter, idc, stim,
     front-tilt gains per feedback row (4 * neuron + limb); ``old_h`` (8,) h(u_A), h(u_B) at the
     previous decision's end, updated in place; ``amp``/``zero`` (2,) leg and knee amplitude and
     zero angle; ``out_rad`` (8,) receives leg targets then knee targets, rad; ``cpg_dt`` the CPG's
-    Euler step (dt / c, :mod:`corob.adaptive`).
+    Euler step (dt / c, :mod:`corob.model.adaptive`).
     """
     steps = idc.shape[0]
     for n in range(steps):
@@ -394,8 +394,8 @@ class Controller:
     drive, theta_C, the amplitude ramp and the decision's 12 impulses, runs the 12 CPG steps
     (tilt feedback into A and B, the filter into the interneurons, docs/model.md §2.4, 3.2) and
     returns the 8 targets (leg LH, RH, LF, RF, then knee), rad.  The per-step traces come out
-    with it: u, the filter output and the low-pass I_f after each step.  :class:`corob.robot.Robot`
-    composes it with a :class:`corob.body.Body`.
+    with it: u, the filter output and the low-pass I_f after each step.  :class:`corob.sim.robot.Robot`
+    composes it with a :class:`corob.sim.body.Body`.
     """
 
     def __init__(self, cpg: CPG):
@@ -500,8 +500,8 @@ def _as_cpg_genome(genome) -> CPGGenome:
 class CPG:
     """One CPG network with its genome, and optionally its input filter.
 
-    ``CPG(genome, filter=None)``: ``genome`` is a :class:`~corob.genome.CPGGenome` or 32
-    alleles; ``filter`` a :class:`~corob.genome.FilterGenome`, 62 alleles, or None.
+    ``CPG(genome, filter=None)``: ``genome`` is a :class:`~corob.model.genome.CPGGenome` or 32
+    alleles; ``filter`` a :class:`~corob.model.genome.FilterGenome`, 62 alleles, or None.
     """
 
     def __init__(self, genome, filter=None):
@@ -675,7 +675,7 @@ def run_batch(
     * ``i_dc``: scalar, (steps,) shared, or (B, steps).
     * ``stimulus``: None, (steps,) shared or (B, steps) impulse trains; needs filters.
     * ``feedback``: None or (B, steps, 4, 2) input to neurons A and B.
-    * ``filter_params``: None, or (B, 69) packed filters (:func:`corob.filter.pack_filter`)
+    * ``filter_params``: None, or (B, 69) packed filters (:func:`corob.model.filter.pack_filter`)
       or a list of filter genomes; then ``filter_u``, ``filter_v`` (B, 6) and ``lowpass`` (B,)
       (zeros if omitted).  All B networks have a filter, or none does.
     * ``record``: also return the u trace (B, steps, 4, 3) and the filter output (B, steps, 4).

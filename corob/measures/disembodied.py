@@ -12,9 +12,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from corob import analysis, checks, units
-from corob.cpg import BURN_IN_STEPS, initial_cpg_state, pack_cpg, run_batch
-from corob.genome import CPGGenome
+from corob import checks, units
+from corob.measures import analysis
+from corob.model.cpg import BURN_IN_STEPS, initial_cpg_state, pack_cpg, run_batch
+from corob.model.genome import CPGGenome
 from corob.seeds import run_seeds
 
 #: Bytes of recorded trace per batch of networks in :func:`cpg_properties` (the batch shrinks for long runs).
@@ -75,12 +76,12 @@ def cpg_properties(genomes, *, i_dc: float = 0.5, seed: int = 111, burn_in: int 
 
 
 def free_swing(genome, *, i_dc: float = 0.5, seed: int = 111, steps: int = 400 * 12) -> float:
-    """The disembodied CPG's free leg swing (:func:`corob.analysis.leg_swing`): burn-in, then ``steps`` alone.
+    """The disembodied CPG's free leg swing (:func:`corob.measures.analysis.leg_swing`): burn-in, then ``steps`` alone.
 
-    What :func:`filter_scores`' swing is compared with, as :func:`corob.evaluate.natural_gait`'s
+    What :func:`filter_scores`' swing is compared with, as :func:`corob.sim.evaluate.natural_gait`'s
     swing is for the embodied evaluation.
     """
-    from corob.cpg import CPG
+    from corob.model.cpg import CPG
 
     cpg = CPG(genome)
     state = cpg.advance(cpg.initial_state(seed), BURN_IN_STEPS, i_dc)
@@ -94,14 +95,14 @@ def filter_scores(cpg_genome, filters, *, t0_s: float, ratios, seeds, jitter: fl
 
     The surrogate of the evolution engine: the paper's data show the embodied period is almost
     always the disembodied one, so Q can be scored without the body.  Seeds and schedule are
-    those of :func:`corob.evaluate.evaluate_filter` with one run per ratio: for filter i with
+    those of :func:`corob.sim.evaluate.evaluate_filter` with one run per ratio: for filter i with
     seed s, run k seeds the CPG with s + 3k, the filter with s + 3k + 1, the jitter with
     s + 3k + 2; sigma_0 uses seed s (CPG) and s + 1 (filter).
     """
-    from corob.cpg import Stepper
-    from corob.filter import initial_filter_state, pack_filter
-    from corob.genome import FilterGenome
-    from corob.stimulus import impulse_train, stimulus_period_steps
+    from corob.model.cpg import Stepper
+    from corob.model.filter import initial_filter_state, pack_filter
+    from corob.model.genome import FilterGenome
+    from corob.model.stimulus import impulse_train, stimulus_period_steps
 
     cg = cpg_genome if isinstance(cpg_genome, CPGGenome) else CPGGenome.from_alleles(cpg_genome)
     fgs = [f if isinstance(f, FilterGenome) else FilterGenome.from_alleles(f) for f in filters]

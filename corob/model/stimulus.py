@@ -15,7 +15,7 @@ from scipy.signal import lfilter
 
 from corob import checks, units
 from corob.errors import UserError
-from corob.genome import IMPULSE_HEIGHT
+from corob.model.genome import IMPULSE_HEIGHT
 
 __all__ = ["impulse_train", "onset_steps", "onsets_to_train", "lowpass", "stimulus_period_steps"]
 
