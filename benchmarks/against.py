@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
+NUMBER = re.compile(r"(?<![A-Za-z_])[-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 
 #: Run a benchmark script with one tree's corob: that tree first on sys.path, no editable hook.
 PRELUDE = """
@@ -68,14 +68,26 @@ def run_once(tree: Path, script: str, args: list[str]) -> str:
     return out.stdout
 
 
-def figures(text: str) -> dict[str, float]:
-    """Each output line's words (its numbers blanked) -> its first number."""
+def figures(text: str) -> dict[str, list[float]]:
+    """Each output line's words (its numbers blanked, spaces collapsed) -> its numbers."""
     out = {}
     for line in text.splitlines():
         nums = NUMBER.findall(line)
         if nums:
-            out[NUMBER.sub("#", line).strip()] = float(nums[0])
+            out[" ".join(NUMBER.sub("#", line).split())] = [float(n) for n in nums]
     return out
+
+
+def measured(runs: list[dict], key: str) -> int | None:
+    """The position of a line's figure: its first number that differs between runs (a label such as
+    "batch of 168" or a target "(>= 5 M)" is the same in every run)."""
+    rows = [r[key] for r in runs]
+    if len({len(r) for r in rows}) != 1:
+        return None
+    for i in range(len(rows[0])):
+        if len({r[i] for r in rows}) > 1:
+            return i
+    return None
 
 
 def main(argv=None) -> int:
@@ -83,26 +95,39 @@ def main(argv=None) -> int:
     ap.add_argument("rev", help="the earlier revision (commit, tag, branch)")
     ap.add_argument("script", help="the benchmark, a path inside the repository (benchmarks/cpg_speed.py)")
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds (default 5)")
-    ap.add_argument("args", nargs=argparse.REMAINDER, help="after --: the benchmark's own arguments")
-    a = ap.parse_args(argv)
-    args = a.args[1:] if a.args[:1] == ["--"] else a.args
+    ap.add_argument("--then-script", default=None, metavar="FILE",
+                    help="run this file for REV instead of REV's own copy of the benchmark (where REV's copy was "
+                         "broken, or predates the figures compared)")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = argv[argv.index("--") + 1:] if "--" in argv else []  # after --: the benchmark's own arguments
+    a = ap.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
     if a.rounds < 1:
         ap.error("--rounds must be at least 1")
     with tempfile.TemporaryDirectory(prefix="corob-against-") as tmp:
         old = export(a.rev, Path(tmp))
-        if not (old / a.script).is_file():
-            raise SystemExit(f"against: {a.script} does not exist at {a.rev}")
+        then_script = a.script
+        if a.then_script is not None:
+            then_script = str(Path(a.then_script).resolve())
+            if not Path(then_script).is_file():
+                raise SystemExit(f"against: --then-script {a.then_script}: no such file")
+        elif not (old / a.script).is_file():
+            raise SystemExit(f"against: {a.script} does not exist at {a.rev}; give --then-script")
         now, then = [], []
         for k in range(a.rounds):
-            order = [(ROOT, now), (old, then)] if k % 2 == 0 else [(old, then), (ROOT, now)]
-            for tree, sink in order:
-                sink.append(figures(run_once(tree, a.script, args)))
+            order = [(ROOT, a.script, now), (old, then_script, then)]
+            for tree, script, sink in (order if k % 2 == 0 else order[::-1]):
+                sink.append(figures(run_once(tree, script, args)))
             print(f"round {k + 1}/{a.rounds} done", file=sys.stderr)
     keys = [k for k in now[0] if all(k in r for r in now + then)]
+    if not keys:
+        print("against: no line of figures in common between the two trees' outputs", file=sys.stderr)
     print(f"{a.script}: this tree against {a.rev}, {a.rounds} interleaved rounds (ratio = this / {a.rev})")
     for key in keys:
-        x = np.array([r[key] for r in now])
-        y = np.array([r[key] for r in then])
+        i = measured(now + then, key)
+        if i is None:
+            continue
+        x = np.array([r[key][i] for r in now])
+        y = np.array([r[key][i] for r in then])
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = x / y
         ok = np.isfinite(ratio)
