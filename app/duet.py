@@ -8,7 +8,7 @@ every robot hears the person and the others.  The window shows all robots (a dis
 sound in its own voice (:func:`corob.media.sonify.footstep_kind`); Rerun records it all.
 
 This module composes the real-time pieces of ``corob play`` rather than changing them: the
-timing rule :func:`app.session.pace`, the person's onsets through :class:`app.session.ImpulseQueue`,
+timing rule :func:`app.loop.pace`, the person's onsets through :class:`app.loop.ImpulseQueue`,
 the window :class:`app.viewer.Viewer` (given the scene as its body), :class:`app.sound.SoundOut`
 and the inputs of :func:`app.play.make_source`.
 """
@@ -16,16 +16,16 @@ and the inputs of :func:`app.play.make_source`.
 from __future__ import annotations
 
 import json
-import math
 import string
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from corob import checks, units
 from corob.errors import UserError
+
+from .loop import DecisionLoop, close_all
 
 __all__ = ["add_parser", "run", "DuetSession", "DuetError", "parse_robots", "LETTERS"]
 
@@ -128,11 +128,11 @@ def _seeds(seed: int, n: int) -> list[int]:
     return [int(seed) + 7 * i for i in range(n)]
 
 
-class DuetSession:
+class DuetSession(DecisionLoop):
     """An :class:`corob.sim.duet.Ensemble` against the wall clock (``realtime``) or as fast as possible.
 
     Each decision: the person's onsets (``source``) become impulses every robot hears, at their
-    CPG steps (:class:`app.session.ImpulseQueue`), the ensemble runs its decision, the footsteps
+    CPG steps (:class:`app.loop.ImpulseQueue`), the ensemble runs its decision, the footsteps
     go to the speaker in each robot's voice, and the sinks (window, Rerun) get a
     :class:`app.session.FrameRecord` for the scene with the ensemble's frame as ``rec.ensemble``.
     Live scores (``nm``, ``nm_index``, ``plv`` between the robots over the last
@@ -142,48 +142,16 @@ class DuetSession:
     def __init__(self, ensemble, scene, source=None, *, seeds, sinks=(), realtime: bool = False,
                  duration_s: float | None = 40.0, controls=None, sound=None, beat_sound: bool = True,
                  record_sound: bool = False, score_every: int = 5, stop_when=None, lock=None, keep_s: float = 1200.0):
-        from .session import Controls, ImpulseQueue
-
+        self._init_loop(source=source, sinks=sinks, realtime=realtime, duration_s=duration_s, controls=controls,
+                        sound=sound, beat_sound=beat_sound, record_sound=record_sound, score_every=score_every,
+                        stop_when=stop_when, lock=lock)
         self.ensemble = ensemble
         self.scene = scene
-        self.source = source
         self.seeds = list(seeds)
-        self.sinks = list(sinks)
-        self.realtime = realtime
-        self.duration_s = duration_s
-        self.controls = controls or Controls()
-        self.sound = sound
-        self.beat_sound = beat_sound
-        self.record_sound = record_sound
-        self.score_every = score_every
-        self.stop_when = stop_when
-        self.lock = lock
-        self.queue = ImpulseQueue()
-        self.frame = 0
-        self.scores: dict = {}
-        self.compute_times: list[float] = []
-        self.sound_events: list[tuple[float, int]] = []
         self.person_onsets: list[float] = []
         self._u: list[np.ndarray] = []  # per decision (n, 12, 4, 3)
         self._keep = int(round(keep_s / units.DECISION_S))
-        self._t0 = 0.0
-        self._shift = 0.0
-        self._stop = False
-        self._stim = np.zeros(units.STEPS_PER_DECISION)
-        self._scorer = None
-        self._pending = None
-        self.display_delay_s = units.DECISION_S
         self.resets = 0
-
-    def stop(self) -> None:
-        self._stop = True
-
-    def event(self, text: str, level: str = "INFO") -> None:
-        for s in self.sinks:
-            s.event(text, level)
-
-    def to_session_time(self, perf_t: float) -> float:
-        return perf_t - self._t0
 
     @property
     def u(self) -> np.ndarray:
@@ -192,7 +160,7 @@ class DuetSession:
             return np.zeros((self.ensemble.n, 0, 4, 3))
         return np.concatenate(self._u, axis=1)
 
-    def _reset(self) -> None:
+    def _reset_in_place(self, announce: bool = True) -> None:
         c = self.controls
         if self.lock is not None:
             with self.lock():
@@ -201,88 +169,12 @@ class DuetSession:
             self.ensemble.reset(self.seeds, i_dc=c.i_dc, theta_c=c.theta_c)
         self.scene.reset_drift()
         self._u = []
-
-    def run(self) -> "DuetSession":
-        from .session import DISPLAY_MARGIN_S, pace
-
-        self._reset()
-        offline = None
-        if self.sound is not None and self.realtime and self.sound.start(time.perf_counter()):
-            if not self.sound.wait_ready():
-                self.event(f"sound: the output's timing never settled; {self.sound.status}", "WARN")
-        self._t0 = time.perf_counter()
-        if self.sound is not None:
-            self.sound.set_zero(self._t0)
-        if self.source is not None:
-            if self.realtime:
-                self.source.start(self._t0)
-            else:
-                stream = getattr(self.source, "offline_stream", None)
-                offline = stream() if stream is not None else None
-                if offline is None:
-                    self.queue.push(self.source.offline(self.duration_s or 60.0))
-        latency = float(getattr(self.source, "latency_s", 0.0) or 0.0)
-        # As app.session: the speaker fills its blocks ahead (its lead), so sound and window trail by that too.
-        lead = self.sound.ahead_s() if self.sound is not None and self.sound.active else 0.0
-        self.display_delay_s = units.DECISION_S + latency + lead + DISPLAY_MARGIN_S
-        if self.sound is not None:
-            self.sound.delay_s = self.display_delay_s
-        for s in self.sinks:
-            if hasattr(s, "start"):
-                s.start(self)
-        spd = units.STEPS_PER_DECISION
-        try:
-            while not self._stop and not (self.stop_when is not None and self.stop_when()):
-                t_frame = units.steps_to_s(self.frame * spd)
-                if self.duration_s is not None and t_frame >= self.duration_s - 1e-9:
-                    break
-                behind = 0.0
-                if self.realtime:
-                    p = pace(self.frame, self._t0, time.perf_counter(), latency_s=latency)
-                    if p.sleep_s > 0:
-                        time.sleep(p.sleep_s)
-                    behind = p.behind_s
-                    if p.resync:
-                        self.event(f"compute fell {behind:.2f} s behind real time; clock re-anchored", "WARN")
-                        self._reanchor(behind)
-                    if self.source is not None:
-                        self.queue.push([t - self._shift for t in self.source.poll()])
-                elif offline is not None:
-                    t_next = t_frame + units.DECISION_S
-                    self.queue.push(offline.until(t_next if self.duration_s is None else min(t_next, self.duration_s)))
-                if self.controls.reset_requested:
-                    self.controls.reset_requested = False
-                    self._reset()
-                    self.event("reset")
-                if self.controls.paused and self.realtime:
-                    if self.source is not None:
-                        self.source.poll()
-                    time.sleep(units.DECISION_S)
-                    self._reanchor(units.DECISION_S)
-                    continue
-                self._decision(t_frame, behind)
-        finally:
-            if self.source is not None and self.realtime:
-                self.source.stop()
-            if self.sound is not None:
-                self.sound.stop()
-            if self._scorer is not None:
-                self._scorer.shutdown(wait=True)
-                if self._pending is not None and self._pending.done():
-                    self.scores = self._pending.result()
-        return self
-
-    def _reanchor(self, seconds: float) -> None:
-        self._t0 += seconds
-        self._shift += seconds
-        self.queue.shift(-seconds)
-        if self.sound is not None:
-            self.sound.shift(seconds)
+        if announce:
+            self.event("reset")
 
     def _decision(self, t_frame: float, behind: float) -> None:
         from corob.media.sonify import BEAT, footstep_kind
 
-        from .session import FrameRecord
 
         c0 = time.perf_counter()
         used = self.queue.take(self.frame, self._stim)
@@ -316,7 +208,7 @@ class DuetSession:
         if not fr.upright.all():
             bad = ", ".join(LETTERS[i] for i in np.flatnonzero(~fr.upright))
             self.event(f"robot {bad}: simulation unstable; resetting", "ERROR")
-            self._reset()
+            self._reset_in_place(announce=False)
             self.resets += 1
         self.frame += 1
 
@@ -347,17 +239,7 @@ class DuetSession:
     def _score(self) -> None:
         keep = int(round(SCORE_WINDOW_S / units.DECISION_S))
         u = np.concatenate(self._u[-keep:], axis=1)
-        t0 = units.DECISION_S * (self.frame + 1 - len(self._u[-keep:]))
-        if not self.realtime:
-            self.scores = live_scores(u, t0)
-            return
-        if self._scorer is None:
-            self._scorer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="corob-duet-scores")
-        if self._pending is not None:
-            if not self._pending.done():
-                return
-            self.scores = self._pending.result()
-        self._pending = self._scorer.submit(live_scores, u, t0)
+        self._score_async(live_scores, u, units.DECISION_S * (self.frame + 1 - len(self._u[-keep:])))
 
 
 def live_scores(u: np.ndarray, t0_s: float) -> dict:
@@ -471,25 +353,14 @@ def _film(args, chosen, coupling, adaptive) -> int:
 
 
 def run(args) -> int:
-    from corob.media.sonify import SoundSet, parse_sound_set
+    from corob.media.sonify import SoundSet
     from corob.sim import duet
 
-    from .play import check_wav, inner_source, make_source
-    from .session import Controls
-    from .viewer import HELP, Viewer, display_available
+    from .loop import Controls
+    from .play import check_window_and_sound, inner_source, make_source
+    from .viewer import HELP, Viewer
 
-    headless = args.headless
-    if not headless and not display_available():
-        print("corob duet: no display found; running headless (use --headless to say so, or run under xvfb-run)",
-              file=sys.stderr)
-        headless = True
-    if args.realtime and not headless:
-        raise DuetError("--realtime is for --headless runs; the window always runs in real time")
-    try:
-        sounds = parse_sound_set(args.sound) if args.sound is not None else SoundSet.BOTH
-    except ValueError as e:
-        raise DuetError(str(e)) from None
-    wav = check_wav(args.wav)
+    headless, sounds, wav = check_window_and_sound(args, "corob duet", DuetError)
     rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn and not args.json and args.video is None else None)
     if rrd is not None:
         from .rerun_log import check_rrd
@@ -578,19 +449,7 @@ def run(args) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        if terminal is not None:
-            terminal.stop()
-        if logger is not None:
-            logger.close()
-        if viewer is not None:
-            viewer.close()
-        if wav is not None:
-            from corob.media.sonify import mix, write_wav
-
-            t_end = session.frame * units.DECISION_S
-            write_wav(wav, mix(session.sound_events, t_end + 0.1,
-                               sounds=sounds if sounds is not SoundSet.OFF else SoundSet.BOTH))
-            print(f"corob duet: wrote {wav} ({t_end:.1f} s)", file=sys.stderr)
+        close_all(session, "corob duet", terminal=terminal, logger=logger, viewer=viewer, wav=wav, sounds=sounds)
     if speaker is not None:
         print(f"corob duet: sound {speaker.summary()}", file=sys.stderr)
     ct = session.compute_times

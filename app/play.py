@@ -18,7 +18,7 @@ from corob.errors import UserError
 
 from .onsets import EVENT_CHOICES, INPUT_CHOICES
 
-__all__ = ["add_parser", "run", "list_inputs", "make_source", "inner_source", "check_wav"]
+__all__ = ["add_parser", "run", "list_inputs", "make_source", "inner_source", "check_wav", "check_window_and_sound"]
 
 DEFAULT_RRD = "corob-play.rrd"
 #: The default metronome: beats at 1.25 x the robot's natural period (the paper's Fig 6 slower case).
@@ -221,6 +221,29 @@ def check_wav(text):
     return path
 
 
+def check_window_and_sound(args, prog: str, error=None):
+    """``(headless, sounds, wav)``: the options ``corob play`` and ``corob duet`` share, checked
+    before anything runs. No display means headless, said once; ``--realtime`` is for headless
+    runs; ``--sound`` names a sound set; ``--wav`` a .wav file in an existing folder."""
+    from corob.media.sonify import SoundSet, parse_sound_set
+
+    from .viewer import display_available
+
+    error = error or PlayError
+    headless = args.headless
+    if not headless and not display_available():
+        print(f"{prog}: no display found; running headless (use --headless to say so, or run under xvfb-run)",
+              file=sys.stderr)
+        headless = True
+    if args.realtime and not headless:
+        raise error("--realtime is for --headless runs; the window always runs in real time")
+    try:
+        sounds = parse_sound_set(args.sound) if args.sound is not None else SoundSet.BOTH
+    except ValueError as e:
+        raise error(str(e)) from None
+    return headless, sounds, check_wav(args.wav)
+
+
 def run(args) -> int:
     if args.list_inputs:
         print(list_inputs())
@@ -229,24 +252,14 @@ def run(args) -> int:
     from corob.sim.body import Body
     from corob.sim.robot import Robot
 
+    from .loop import Controls, close_all
     from .rerun_log import RerunLogger
-    from .session import Controls, Session
-    from .viewer import Viewer, display_available
+    from .session import Session
+    from .viewer import Viewer
 
-    headless = args.headless
-    if not headless and not display_available():
-        print("corob play: no display found; running headless (use --headless to say so, or run under xvfb-run)",
-              file=sys.stderr)
-        headless = True
-    if args.realtime and not headless:
-        raise PlayError("--realtime is for --headless runs; the window always runs in real time")
-    from corob.media.sonify import SoundSet, parse_sound_set
+    from corob.media.sonify import SoundSet
 
-    try:
-        sounds = parse_sound_set(args.sound) if args.sound is not None else SoundSet.BOTH
-    except ValueError as e:
-        raise PlayError(str(e)) from None
-    wav = check_wav(args.wav)
+    headless, sounds, wav = check_window_and_sound(args, "corob play")
     rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn else None)
     if rrd is not None:
         from .rerun_log import check_rrd
@@ -328,19 +341,7 @@ def run(args) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        if terminal is not None:
-            terminal.stop()
-        if logger is not None:
-            logger.close()
-        if viewer is not None:
-            viewer.close()
-        if wav is not None:
-            from corob.media.sonify import mix, write_wav
-
-            t_end = session.frame * units.DECISION_S
-            write_wav(wav, mix(session.sound_events, t_end + 0.1, sounds=sounds if sounds is not SoundSet.OFF else SoundSet.BOTH))
-            print(f"corob play: wrote {wav} ({t_end:.1f} s: {sum(1 for _, k in session.sound_events if k < 0)} "
-                  f"beats, {sum(1 for _, k in session.sound_events if k >= 0)} footsteps)", file=sys.stderr)
+        close_all(session, "corob play", terminal=terminal, logger=logger, viewer=viewer, wav=wav, sounds=sounds)
     if speaker is not None:
         print(f"corob play: sound {speaker.summary()}", file=sys.stderr)
     elif viewer is None and args.sound not in (None, "off"):

@@ -14,7 +14,7 @@ the live scores on their worker thread), the presets m1 and m3 in turn, coupled 
   the frame costs without the time other processes took the core away, which on a loaded machine
   is most of the wall-clock 99th percentile.
 
-Real time means the frame's 99th percentile fits the window's margin (``app.session.DISPLAY_MARGIN_S``,
+Real time means the frame's 99th percentile fits the window's margin (``app.loop.DISPLAY_MARGIN_S``,
 30 ms): the window and the speaker trail the session clock by one decision plus that margin, so a
 frame slower than it shows late.  The largest N up to which every N meets it is reported.  The
 machine's load is printed too: the numbers are only as good as the cores were free (on the 2-core
@@ -41,7 +41,7 @@ from corob import presets
 from corob.sim import duet
 
 from app.duet import DuetSession
-from app.session import DISPLAY_MARGIN_S
+from app.loop import DISPLAY_MARGIN_S
 
 
 class _SceneSink:

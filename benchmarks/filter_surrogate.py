@@ -44,7 +44,7 @@ def main():
     seeds = [eval_seed(cfg.seed, 0, i) for i in range(len(pop))]
     filter_scores(p.cpg, pop[:4], t0_s=p.t0_s, ratios=cfg.ratios, seeds=seeds[:4])  # compile
     t = time.perf_counter()
-    sur = filter_scores(p.cpg, pop, t0_s=p.t0_s, ratios=cfg.ratios, seeds=seeds)
+    filter_scores(p.cpg, pop, t0_s=p.t0_s, ratios=cfg.ratios, seeds=seeds)
     t_sur = time.perf_counter() - t
     n_emb = min(len(pop), 16)
     t = time.perf_counter()

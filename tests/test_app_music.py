@@ -18,7 +18,7 @@ import musicset  # noqa: E402
 
 from app.audio import AudioFileError, FileSource  # noqa: E402
 from app.beats import LiveBeatTracker, track_beats  # noqa: E402
-from app.onsets import OnsetDetector, detect_onsets  # noqa: E402
+from app.onsets import OnsetDetector  # noqa: E402
 
 mir_eval = pytest.importorskip("mir_eval")
 sf = pytest.importorskip("soundfile")

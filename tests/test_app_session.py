@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.session import Controls, ImpulseQueue, SyncTracker, pace
+from app.loop import Controls, ImpulseQueue, pace
+from app.session import SyncTracker
 from corob import units
 
 

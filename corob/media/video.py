@@ -295,7 +295,6 @@ class _Painter:
         self.strip_h = 0 if track is None else max(48, (height // 3) // 8 * 8)
 
     def frame(self, t_s: float) -> np.ndarray:
-        import mujoco
 
         r = self.renderer
         r.update_scene(self.body.data, camera="track")
