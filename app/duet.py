@@ -16,6 +16,7 @@ and the inputs of :func:`app.play.make_source`.
 from __future__ import annotations
 
 import json
+import os
 import string
 import sys
 import time
@@ -30,7 +31,7 @@ from .loop import DecisionLoop, close_all
 __all__ = ["add_parser", "run", "DuetSession", "DuetError", "parse_robots", "LETTERS"]
 
 DEFAULT_RRD = "corob-duet.rrd"
-DEFAULT_PRESETS = ("cpg-normal-seeded-m1", "cpg-normal-seeded-m3")
+DEFAULT_PRESETS = ("cpg-normal-seeded-m1", "cpg-normal-seeded-m2")
 #: Robots are named A, B, C, ... in the order of --preset.
 LETTERS = string.ascii_uppercase
 #: Most robots: the sound has this many voices, and real time ends well before.
@@ -330,9 +331,6 @@ def reference_periods(presets_, adaptive, coupling, seeds, duration_s, i_dc, the
 
 
 def _film(args, chosen, coupling, adaptive) -> int:
-    import os
-
-    os.environ.setdefault("MUJOCO_GL", "egl")
     from corob.media import duet_video
 
     if args.input != "none":
@@ -353,6 +351,10 @@ def _film(args, chosen, coupling, adaptive) -> int:
 
 
 def run(args) -> int:
+    if args.video is not None:
+        # A film is rendered offscreen, and MuJoCo takes its GL backend from MUJOCO_GL when it is
+        # first imported: choose it before anything below imports MuJoCo.
+        os.environ.setdefault("MUJOCO_GL", "egl")
     from corob.media.sonify import SoundSet
     from corob.sim import duet
 
@@ -360,7 +362,7 @@ def run(args) -> int:
     from .play import check_window_and_sound, inner_source, make_source
     from .viewer import HELP, Viewer
 
-    headless, sounds, wav = check_window_and_sound(args, "corob duet", DuetError)
+    headless, sounds, wav = check_window_and_sound(args, "corob duet", DuetError, window=args.video is None)
     rrd = args.rrd or (DEFAULT_RRD if headless and not args.spawn and not args.json and args.video is None else None)
     if rrd is not None:
         from .rerun_log import check_rrd

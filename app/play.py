@@ -221,16 +221,17 @@ def check_wav(text):
     return path
 
 
-def check_window_and_sound(args, prog: str, error=None):
+def check_window_and_sound(args, prog: str, error=None, *, window: bool = True):
     """``(headless, sounds, wav)``: the options ``corob play`` and ``corob duet`` share, checked
     before anything runs. No display means headless, said once; ``--realtime`` is for headless
-    runs; ``--sound`` names a sound set; ``--wav`` a .wav file in an existing folder."""
+    runs; ``--sound`` names a sound set; ``--wav`` a .wav file in an existing folder.
+    ``window=False``: the command opens no window whatever the display (a film)."""
     from corob.media.sonify import SoundSet, parse_sound_set
 
     from .viewer import display_available
 
     error = error or PlayError
-    headless = args.headless
+    headless = args.headless or not window
     if not headless and not display_available():
         print(f"{prog}: no display found; running headless (use --headless to say so, or run under xvfb-run)",
               file=sys.stderr)

@@ -4,7 +4,7 @@
 
 For N = 2 .. --max-robots, a wall-clock paced :class:`app.duet.DuetSession` (as the window runs
 it, without the window: every physics step's qpos recorded and mapped into the display scene,
-the live scores on their worker thread), the presets m1 and m3 in turn, coupled all-to-all:
+the live scores on their worker thread), the presets m1 and m2 in turn, coupled all-to-all:
 
 * **compute**: a decision's robots, heard impulses, footstep sounds and score hand-off (the
   session's ``compute_times``), median and 99th percentile, against a 5 ms target for two robots;
@@ -58,7 +58,7 @@ class _SceneSink:
 
 
 def measure(n: int, seconds: float, rrd: bool) -> dict:
-    pa, pb = presets.load("cpg-normal-seeded-m1"), presets.load("cpg-normal-seeded-m3")
+    pa, pb = presets.load("cpg-normal-seeded-m1"), presets.load("cpg-normal-seeded-m2")
     chosen = [pa if i % 2 == 0 else pb for i in range(n)]
     robots, _ = duet.ensemble_robots(chosen)
     ens = duet.Ensemble(robots, duet.Coupling(), record_steps=True)

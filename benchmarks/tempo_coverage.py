@@ -11,6 +11,13 @@ each with its filter alone and with the adaptive time scale on, side by side.  `
 uniform 60-200 BPM, seeded) instead of the grids: a champion tuned to a grid shows it.  Prints per
 preset the coverage of both ranges and the median beats to lock (issue 16's targets: the
 default >= 95 % on both with a median lock <= 4 beats, one preset per body >= 90 %).
+
+``--after`` measures instead what each adaptive preset does once the beats stop (Figure 6's
+"after" segment, :func:`corob.sim.tempo.after_the_beats`, beats from 8 to 16 s at 0.8 and
+1.25 x T0): with its filter alone, whether the gait returns to within 10 % of T0 within 4 s;
+with the adaptive time scale, whether it stays within 5 % of the beat-locked period for the 4 s
+after the last beat, and for 4 s from 1 s after it (the adapter can tell that the beats have
+stopped only 2.5 beats after the last: until then it still corrects for the filter's pull).
 """
 
 from __future__ import annotations
@@ -60,8 +67,12 @@ def main(argv=None) -> int:
     ap.add_argument("--compare", action="store_true", help="also the filter alone and the adaptive time scale on")
     ap.add_argument("--random", type=int, default=0, metavar="N", help="N random tempos per range instead of the grids")
     ap.add_argument("--draw-seed", type=int, default=2026, help="seed of the random tempos")
+    ap.add_argument("--after", action="store_true", help="after the beats stop: return to T0, or keep the tempo")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    if args.after:
+        return after(args.presets.split(",") if args.presets else
+                     [n for n in presets.available() if presets.load(n).adaptive is not None])
     names = args.presets.split(",") if args.presets else default_names()
     modes = [("as played", "preset")]
     if args.compare:
@@ -89,6 +100,29 @@ def main(argv=None) -> int:
         mlb = "-" if r["median_lock_beats"] is None else f"{r['median_lock_beats']:.1f} beats"
         print(f"{r['preset']:30} {r['body']:6} {r['mode']:13} {r['coverage_ratio']:12.0%} {r['coverage_bpm']:10.0%} "
               f"{mlb:>11} {r['mean_Q']:6.3f} {r['wall_s']:6.0f}")
+    return 0
+
+
+def after(names, ratios=(0.8, 1.25)) -> int:
+    print(f"{'preset':30} {'ratio':>5} {'filter alone: back to T0':>24} {'adaptive: keeps the tempo':>25} "
+          f"{'from 1 s on':>11}")
+    back = kept = later = n = 0
+    for name in names:
+        p = presets.load(name)
+        for ratio in ratios:
+            fixed = tempo.after_the_beats(p.cpg, p.filter, p.body, t0_s=p.t0_s, ratio=ratio)
+            ad = tempo.after_the_beats(p.cpg, p.filter, p.body, t0_s=p.t0_s, ratio=ratio,
+                                       adaptive=p.adaptive or AdaptiveTimeScale(base_period_s=p.t0_s))
+            locked = max(1, round(2 * ad.lock_s / ad.beat_s)) * ad.beat_s / 2
+            from_1s = len(ad.periods_s) >= 5 and all(abs(x - locked) <= 0.05 * locked for x in ad.periods_s[1:5])
+            back += fixed.returns_to_own
+            kept += ad.keeps_tempo
+            later += from_1s
+            n += 1
+            print(f"{name:30} {ratio:5.2f} {'yes' if fixed.returns_to_own else 'no':>24} "
+                  f"{'yes' if ad.keeps_tempo else 'no':>25} {'yes' if from_1s else 'no':>11}")
+    print(f"filter alone back to within 10 % of T0 within 4 s: {back} of {n}; adaptive within 5 % of the locked "
+          f"period for the 4 s after the last beat: {kept} of {n}, for 4 s from 1 s after it: {later} of {n}")
     return 0
 
 

@@ -63,9 +63,36 @@ def test_the_adapter_hears_the_beat_through_skips_and_retunes_to_it():
     assert not a.beats_active
 
 
+def test_when_the_beats_stop_the_adapter_keeps_the_lock_periods_own_scale():
+    """Under the beats a feedback factor makes up for the filter's pull on the CPG; the pull goes with the beats,
+    so once they stop c is the lock period's own scale P / T0 (the gait walks on at the beat's tempo)."""
+    t0, beat = 0.25, 0.2  # s
+    a = TimeScaleAdapter(AdaptiveTimeScale(base_period_s=t0))
+    spd = units.STEPS_PER_DECISION
+    period = round(beat / units.STEP_S)
+    phase, k = 0.0, 0
+    for _ in range(int(12 / units.DECISION_S)):
+        u = np.zeros((spd, 12, 1))
+        stim = np.zeros(spd)
+        for j in range(spd):
+            # A CPG pulled 6 % slower than c x t0 while it hears beats (a filter's pull), free without them.
+            pulled = 1.06 if k * units.STEP_S < 8.0 else 1.0
+            phase += units.STEP_S / (a.scale * t0 * pulled)
+            u[j, 0, 0] = np.sin(2 * np.pi * phase)
+            stim[j] = 1.0 if k * units.STEP_S < 8.0 and k % period == 0 else 0.0
+            k += 1
+        c = a.update(u, stim)
+        if k * units.STEP_S < 8.0:
+            under_beats = c
+    assert under_beats == pytest.approx(a.lock_s / t0 / 1.06, rel=0.03)  # the feedback answered the pull
+    assert not a.beats_active
+    assert c == pytest.approx(a.lock_s / t0, rel=1e-12)  # and is dropped with it
+
+
 @pytest.fixture(scope="module")
 def default():
-    return presets.load("cpg-normal-seeded-m4")
+    """The default preset's CPG and filter, played with its filter alone (the tests add the adaptive mode)."""
+    return presets.load("cpg-normal-seeded-m1")
 
 
 def test_the_adaptive_robot_locks_where_the_filter_alone_does_not(default):

@@ -1,5 +1,5 @@
 """corob.sim.duet headless: who hears whom, the latency of a heard footstep, the display scene, the
-robots' own voices, and the lock itself (the pair m1/m3 coupled locks from several starting phases
+robots' own voices, and the lock itself (the pair m1/m2 coupled locks from several starting phases
 within a stated number of cycles; uncoupled it does not)."""
 
 from __future__ import annotations
@@ -15,8 +15,9 @@ from corob.media import sonify
 from corob.sim import duet
 from corob.sim.body import MIN_AIR_S
 
-#: The pair the issue names: T0 0.233 s and 0.333 s.
-PAIR = ("cpg-normal-seeded-m1", "cpg-normal-seeded-m3")
+#: corob duet's default pair: T0 0.233 s and 0.350 s (the issue named m1 and m3 of the runs' generation 178,
+#: 0.233 s and 0.333 s; the finished runs' m3 is 0.308 s, m2 0.350 s).
+PAIR = ("cpg-normal-seeded-m1", "cpg-normal-seeded-m2")
 #: The lock is reached within this many gait cycles (of the faster robot, at the locked period)
 #: from every starting phase tried: measured 10-22 over six seed pairs, 30 s runs (the sliding
 #: 6 s window that measures it is itself about 17 cycles long).
@@ -48,7 +49,7 @@ def test_bad_coupling_is_one_clear_error(kw, words):
 
 
 def test_adaptive_auto_picks_the_faster_robots():
-    assert duet.adaptive_robots([0.233, 0.333]) == (0,)
+    assert duet.adaptive_robots([0.233, 0.350]) == (0,)
     # A deaf fast robot hears nobody slower, so it does not adapt (a leader keeps its tempo).
     assert duet.adaptive_robots([0.233, 0.333], hears=duet.hearing(2, duet.Coupling(deaf=(0,)))) == ()
     assert duet.adaptive_robots([0.2, 0.3, 0.25], hears=duet.hearing(3, duet.Coupling())) == (0, 2)
@@ -96,7 +97,7 @@ def test_the_pair_locks_from_several_starting_phases_and_not_uncoupled(pair):
     robots, _ = duet.ensemble_robots(pair)
     free = duet.scores(duet.run(robots, 30.0, coupling=duet.Coupling(coupled=False), seeds=[1, 2]).u)
     assert free.nm_index < 0.6
-    assert free.periods_s[0] == pytest.approx(0.233, abs=0.01) and free.periods_s[1] == pytest.approx(0.333, abs=0.01)
+    assert free.periods_s[0] == pytest.approx(0.233, abs=0.01) and free.periods_s[1] == pytest.approx(0.350, abs=0.01)
 
 
 def test_the_scene_holds_every_robot_where_it_stands(pair):
@@ -169,11 +170,11 @@ def test_each_robot_has_its_own_voice():
 
 
 def test_a_group_finds_one_beat(pair):
-    """m1, m3, m1, m3 on a ring (each m1 hears two slower m3s, so it adapts): every pair locks 1:1.  The
+    """m1, m2, m1, m2 on a ring (each m1 hears two slower m2s, so it adapts): every pair locks 1:1.  The
     refractory interval is what makes it work: without it an m1 hears two beats a cycle while the group
     is still out of step, and follows neither."""
-    m1, m3 = pair
-    group = [m1, m3, m1, m3]
+    m1, m2 = pair
+    group = [m1, m2, m1, m2]
     c = duet.Coupling(topology="ring")
     robots, adapting = duet.ensemble_robots(group, "auto", c)
     assert adapting == (0, 2)

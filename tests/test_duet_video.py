@@ -4,6 +4,7 @@ asked for, it moves, and its AAC track holds the knocks of both robots' voices."
 
 from __future__ import annotations
 
+import ctypes.util
 import json
 import os
 import subprocess
@@ -20,16 +21,18 @@ from corob.media import sonify  # noqa: E402
 
 
 def _film(tmp_path, *args):
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL") or "egl"}
-    return subprocess.run([sys.executable, "-m", "app.cli", "duet", "--headless", *args], env=env,
+    """``corob duet --video ...`` as the README gives it, on a machine without a display and with no
+    MUJOCO_GL chosen: the command picks the offscreen backend itself, before MuJoCo is imported."""
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    return subprocess.run([sys.executable, "-m", "app.cli", "duet", *args], env=env,
                           capture_output=True, text=True, timeout=600, cwd=tmp_path)
 
 
 def test_a_short_film_has_its_frames_and_both_voices(tmp_path):
     out = tmp_path / "duet.mp4"
     p = _film(tmp_path, "--video", str(out), "--duration", "2", "--couple-at", "1", "--video-size", "160x96", "--json")
-    if p.returncode == 2 and "renderer" in p.stderr:
-        pytest.skip(f"no offscreen GL: {p.stderr.strip().splitlines()[-1]}")
+    if p.returncode == 2 and "renderer" in p.stderr and ctypes.util.find_library("EGL") is None:
+        pytest.skip(f"no libEGL here (.ci/run installs libegl1): {p.stderr.strip().splitlines()[-1]}")
     assert p.returncode == 0, p.stderr
     summary = json.loads(p.stdout.strip().splitlines()[-1])
     frames = np.stack(list(iio.imiter(out)))

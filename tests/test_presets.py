@@ -11,7 +11,9 @@ from corob import presets, units
 from corob.evolve import champions
 from corob.paper import data as paperdata
 from corob.sim.body import Body
-from corob.sim.evaluate import evaluate_cpg, evaluate_filter, natural_period_s
+from corob.model.stimulus import stimulus_period_steps
+from corob.seeds import run_seeds
+from corob.sim.evaluate import evaluate_cpg, natural_period_s, sigma0, stimulated_run
 
 NAMES = presets.available()
 PAPER = [c.name for c in paperdata.champions()]
@@ -118,13 +120,16 @@ def test_a_preset_never_drifts_from_the_code(name, bodies):
     fs = p.filter_scores
     if fs is None:
         return
-    fr = evaluate_filter(p.cpg, p.filter, b, t0_s=p.t0_s, ratios=fs["ratios"], seed=seed, repeats=1,
-                         adaptive=p.adaptive)  # played as the preset records
-    for k in range(len(fs["ratios"])):
-        q_runs, h_runs = fs["Q_runs"][k], fs["H_runs"][k]
-        # Within the spread of the five recorded runs (one run here, with its own seeds).
-        assert min(q_runs) - 1e-9 <= fr.q[k] <= max(q_runs) + 1e-9
-        assert min(h_runs) - 0.02 <= fr.height[k] <= max(h_runs) + 0.02
+    # Each ratio's first recorded run again, with its own seeds (run k * repeats of the evaluation,
+    # ratio-major) and played as the preset records: the same numbers. Another seed is another run,
+    # and a chaotic CPG's Q need not fall within five runs' spread.
+    s0 = sigma0(p.cpg, p.filter, seed=seed)
+    assert s0 == pytest.approx(fs["sigma0"], abs=1e-12)
+    for k, ratio in enumerate(fs["ratios"]):
+        run = stimulated_run(p.cpg, p.filter, b, stimulus_period_steps(ratio, p.t0_s), ratio, p.t0_s, s0,
+                             seed=run_seeds(seed, k * fs["repeats"]).cpg, adaptive=p.adaptive)[0]
+        assert run.q == fs["Q_runs"][k][0], (name, ratio)
+        assert run.height == pytest.approx(fs["H_runs"][k][0], abs=1e-9), (name, ratio)
 
 
 def test_a_corob_run_becomes_presets_of_its_upright_champions(tmp_path):

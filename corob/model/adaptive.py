@@ -17,7 +17,9 @@ the Q score counts as locked) nearest the CPG's own period at c = 1 that the bod
 (c within ``min_scale``..``max_scale``).  That phase error e = log(t - t_K) - log(K P)
 moves c by exp(-gain e / K), so each window's error is corrected once.  The beat period comes
 from the onsets, with skipped beats filled in; when no onset has come for ``hold_beats`` beat
-periods the beat is gone and c is kept (the robot walks on at the adapted tempo).
+periods the beat is gone and c is kept at the lock period's own scale P / base: the robot walks on
+at the beat's tempo. (The feedback factor is dropped then: it made up for the filter's pull on
+the CPG, which goes with the beats; kept, the gait drifted 6-12 % off the tempo.)
 
 Everything is causal and per decision (:meth:`TimeScaleAdapter.update`), so the real-time app
 and the evaluation run the same code through :class:`corob.sim.robot.Robot`.
@@ -155,6 +157,7 @@ class TimeScaleAdapter:
         self._free: list[float] = []  # period / c of cycles run without beats
         self._fb = 1.0  # the feedback factor on top of the feed-forward P / base
         self._since = 0.0
+        self._was_active = False
         self.beat_period_s: float | None = None
         self.gait_period_s: float | None = None
         self.lock_s: float | None = None
@@ -263,4 +266,17 @@ class TimeScaleAdapter:
                 self._armed = False
                 self._event((g - 1 + (mid - prev) / (x - prev)) * dt)
         self._n += steps
+        active = self.beats_active
+        if self._was_active and not active:
+            self._hold()
+        self._was_active = active
         return self.scale
+
+    def _hold(self) -> None:
+        """The beats stopped: keep the lock period's own scale, without the feedback that answered the filter's pull."""
+        base = self._base_s()
+        if base is None or self.lock_s is None:
+            return
+        s = self.settings
+        self._fb = 1.0
+        self.scale = min(max(self.lock_s / base, s.min_scale), s.max_scale)
