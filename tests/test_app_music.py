@@ -143,16 +143,20 @@ def test_beats_need_a_pulse():
 @pytest.mark.slow
 def test_the_robot_steps_with_the_beat_not_the_notes(music):
     # corob play --input pop.wav --headless: the same headless session (benchmarks/onsets.py
-    # --lock measures more presets and tempi), with the default preset as corob play plays it
-    # (its adaptive time scale slows its 0.34 s gait to the 0.6 s beat: a step on every beat).
-    # S5-4, whose own period (0.48 s) suits a 100 bpm song, keeps the beat with its filter alone.
+    # --lock measures more presets and tempi). The default preset, as corob play plays it, locks
+    # its gait to the 0.6 s beat: its adaptive time scale can slow its 0.233 s trot to 0.3 s (two
+    # gait cycles a beat) but not to 0.6 s (c = 2.57, beyond the 2.5 the body walks), so it
+    # trots in double time, a whole number of cycles on every beat. S5-4, whose own period
+    # (0.48 s) suits a 100 bpm song, takes one cycle a beat with its filter alone.
     from onsets import robot_lock
 
     cache, pieces = music
     piece = musicset.pop_groove(cache, 100.0, bars=5)  # 20 beats: 12 after the first 8
-    for preset in (None, "S5-4"):
-        plv_beats, nm_beats, name, _ = robot_lock(cache / piece.wav, piece.beats_s, "beats", preset)
-        assert plv_beats >= 0.8 and nm_beats.startswith("1:1 "), (name, plv_beats, nm_beats)
+    _, nm_default, name, _ = robot_lock(cache / piece.wav, piece.beats_s, "beats", None)
+    nm, _, index = nm_default.split()
+    assert nm.endswith(":1") and float(index) >= 0.9, (name, nm_default)
+    plv_beats, nm_beats, name, _ = robot_lock(cache / piece.wav, piece.beats_s, "beats", "S5-4")
+    assert plv_beats >= 0.8 and nm_beats.startswith("1:1 "), (name, plv_beats, nm_beats)
     plv_onsets, _, _, _ = robot_lock(cache / piece.wav, piece.beats_s, "onsets", "S5-4")
     assert plv_onsets < 0.5, plv_onsets  # fed every note, it does not keep the beat
 

@@ -62,9 +62,10 @@ class AdaptiveTimeScale:
     max_scale: float = 2.5
     multiples: tuple = (1, 2, 4)
     prefer: int = 2
-    # 0.7 > log 2: one step a beat (1:1) whenever the body can walk it (c up to max_scale), so a
-    # song at 90-120 bpm gets a step on each beat (PLV >= 0.99 on pop grooves for the default)
-    # rather than two, which 0.35 chose for beats 1.7-2.5 x T0; the default's tempo map keeps 100 %.
+    # 0.7 > log 2: one gait cycle a beat (1:1) whenever the body can walk it (c up to max_scale),
+    # rather than two, which 0.35 chose for beats 1.7-2.5 x T0: a 0.34 s gait gets a cycle on each
+    # beat of a 90-120 bpm song (PLV >= 0.99 on pop grooves), where a 0.233 s trot cannot slow to
+    # it (c > 2.5) and takes two.
     prefer_margin: float = 0.7
     hold_beats: float = 2.5
     limb: int = 0
