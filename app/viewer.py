@@ -38,7 +38,8 @@ __all__ = ["KEYS", "HELP", "Viewer", "display_available", "BEAT_LIT_S", "FLASH_S
 
 #: GLFW key codes the viewer understands, and what they do.
 KEYS = {32: "tap", 265: "up", 264: "down", 263: "left", 262: "right", 82: "r", 80: "p", 83: "s", 78: "n"}
-HELP = "space tap | up/down I_DC | left/right theta_C | S stimulus | P pause | R reset | N next preset | Tab panels"
+#: The keys, on two lines: one line ran under the figures' column in a window of the default size.
+HELP = "space tap | up/down I_DC | left/right theta_C | S stimulus\nP pause | R reset | N next preset | Tab panels"
 #: Seconds of history in the impulse and leg figures; in the sync figure.
 FIGURE_S = 4.0
 SYNC_FIGURE_S = 30.0
