@@ -163,10 +163,7 @@ class DuetSession(DecisionLoop):
 
     def _reset_in_place(self, announce: bool = True) -> None:
         c = self.controls
-        if self.lock is not None:
-            with self.lock():
-                self.ensemble.reset(self.seeds, i_dc=c.i_dc, theta_c=c.theta_c)
-        else:
+        with self._held():
             self.ensemble.reset(self.seeds, i_dc=c.i_dc, theta_c=c.theta_c)
         self.scene.reset_drift()
         self._u = []
@@ -176,20 +173,12 @@ class DuetSession(DecisionLoop):
     def _decision(self, t_frame: float, behind: float) -> None:
         from corob.media.sonify import BEAT, footstep_kind
 
-
         c0 = time.perf_counter()
-        used = self.queue.take(self.frame, self._stim)
-        if not self.controls.stimulus_on:
-            self._stim[:] = 0.0
-            used = []
+        used = self._take_impulses()
         self.person_onsets.extend(used)
         c = self.controls
-        ens = self.ensemble
-        if self.lock is not None:
-            with self.lock():
-                fr = ens.frame(c.i_dc, c.theta_c, self._stim if used else None)
-        else:
-            fr = ens.frame(c.i_dc, c.theta_c, self._stim if used else None)
+        with self._held():
+            fr = self.ensemble.frame(c.i_dc, c.theta_c, self._stim if used else None)
         steps = [(t, footstep_kind(leg, voice=i)) for i, tds in enumerate(fr.touchdowns) for t, leg in tds]
         beats = [(float(t), BEAT) for t in used]
         sounds = steps + (beats if self.beat_sound else [])

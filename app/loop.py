@@ -24,6 +24,7 @@ command line imports it to build its parsers.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass
@@ -208,6 +209,19 @@ class DecisionLoop:
     def to_session_time(self, perf_t: float) -> float:
         """A ``time.perf_counter()`` value on the session clock (decision j covers [0.1 j, 0.1 (j + 1)))."""
         return perf_t - self._t0
+
+    def _held(self):
+        """The viewer's lock while MuJoCo's data is touched (its render thread reads it); nothing without a window."""
+        return self.lock() if self.lock is not None else contextlib.nullcontext()
+
+    def _take_impulses(self) -> list[float]:
+        """This decision's impulses into ``self._stim``, and the onset times they came from (none with the
+        stimulus switched off)."""
+        used = self.queue.take(self.frame, self._stim)
+        if not self.controls.stimulus_on:
+            self._stim[:] = 0.0
+            return []
+        return used
 
     def _between_decisions(self) -> None:
         """A subclass's own requests from the keys, applied before a decision (none here)."""

@@ -166,10 +166,7 @@ class Session(DecisionLoop):
 
     def _reset_in_place(self, announce: bool = True) -> None:
         """Reset the robot (under the viewer's lock: its render thread reads MjData) and the live scores."""
-        if self.lock is not None:
-            with self.lock():
-                self.reset()
-        else:
+        with self._held():
             self.reset()
         self.tracker = SyncTracker(self.tracker.window_steps * units.STEP_S)
         self._feet.reset(self.robot.body.foot_contacts())
@@ -178,18 +175,11 @@ class Session(DecisionLoop):
 
     def _decision(self, t_frame: float, behind: float) -> None:
         c0 = time.perf_counter()
-        used = self.queue.take(self.frame, self._stim)
-        if not self.controls.stimulus_on:
-            self._stim[:] = 0.0
-            used = []
+        used = self._take_impulses()
         stim = self._stim if self.robot.has_filter else None
         rec_steps = self._steps
         rec_steps.clear()
-        if self.lock is not None:
-            with self.lock():
-                self.robot.frame(self.controls.i_dc, self.controls.theta_c, stim, tr_u=self._tr_u,
-                                 tr_out=self._tr_out, observer=rec_steps, observe_every=1)
-        else:
+        with self._held():
             self.robot.frame(self.controls.i_dc, self.controls.theta_c, stim, tr_u=self._tr_u, tr_out=self._tr_out,
                              observer=rec_steps, observe_every=1)
         body = self.robot.body
@@ -205,7 +195,9 @@ class Session(DecisionLoop):
         u = self._tr_u[:, :, 0].reshape(units.STEPS_PER_DECISION, 4, 3).copy()
         self.tracker.add(u, used, t_frame + units.DECISION_S)
         if self.frame % self.score_every == self.score_every - 1:
-            self._score_async(self.tracker.copy().scores, self.period_hint_s)
+            # In real time the score thread gets a copy: the next decisions add to the tracker meanwhile.
+            tracker = self.tracker.copy() if self.realtime else self.tracker
+            self._score_async(tracker.scores, self.period_hint_s)
         lowpass = self.robot.lowpass_trace.copy()
         compute = time.perf_counter() - c0
         self.compute_times.append(compute)
