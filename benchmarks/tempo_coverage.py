@@ -113,8 +113,7 @@ def after(names, ratios=(0.8, 1.25)) -> int:
             fixed = tempo.after_the_beats(p.cpg, p.filter, p.body, t0_s=p.t0_s, ratio=ratio)
             ad = tempo.after_the_beats(p.cpg, p.filter, p.body, t0_s=p.t0_s, ratio=ratio,
                                        adaptive=p.adaptive or AdaptiveTimeScale(base_period_s=p.t0_s))
-            locked = max(1, round(2 * ad.lock_s / ad.beat_s)) * ad.beat_s / 2
-            from_1s = len(ad.periods_s) >= 5 and all(abs(x - locked) <= 0.05 * locked for x in ad.periods_s[1:5])
+            from_1s = ad.holds_tempo(from_s=1)
             back += fixed.returns_to_own
             kept += ad.keeps_tempo
             later += from_1s

@@ -21,7 +21,7 @@ from corob.measures.analysis import MIN_SWING_RATIO, UPRIGHT_H
 from corob.model.genome import CPGGenome, FilterGenome
 from corob.presets import Preset, PresetError, entrains_upright, load, paper_best_filter
 
-__all__ = ["measure", "record_tempo", "build_adaptive_preset", "build_paper_presets", "build_run_presets"]
+__all__ = ["measure", "with_tempo_map", "record_tempo", "build_adaptive_preset", "build_paper_presets", "build_run_presets"]
 
 
 def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_repeats: int = 3,
@@ -55,15 +55,22 @@ def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_re
     return out
 
 
-def record_tempo(name: str, *, repeats: int = 3) -> Path:
-    """Measure preset ``name``'s tempo map as it is played (:func:`corob.sim.tempo.preset_tempo_map`, both
-    ranges, seed 111) and record it in its file under ``"tempo"`` (the other fields are kept)."""
+def with_tempo_map(p: Preset, *, repeats: int = 3) -> Preset:
+    """``p`` with its tempo map (:func:`corob.sim.tempo.preset_tempo_map`, both ranges, as it is played)
+    recorded under ``tempo``, what the default rule ranks by."""
+    from dataclasses import replace
+
     from corob.sim import tempo
 
+    return replace(p, tempo=tempo.coverage_record(tempo.preset_tempo_map(p, repeats=repeats)))
+
+
+def record_tempo(name: str, *, repeats: int = 3) -> Path:
+    """Measure preset ``name``'s tempo map as it is played (:func:`with_tempo_map`, seed 111) and record it
+    in its file under ``"tempo"`` (the other fields are kept as written)."""
     p = load(name)
-    tm = tempo.preset_tempo_map(p, repeats=repeats)
     doc = json.loads(p.path.read_text())
-    doc["tempo"] = tempo.coverage_record(tm)
+    doc["tempo"] = with_tempo_map(p, repeats=repeats).tempo
     p.path.write_text(json.dumps(doc, indent=1, ensure_ascii=False) + "\n")  # as written: "§" stays "§"
     return p.path
 
@@ -79,7 +86,6 @@ def build_adaptive_preset(name: str, out_dir=None, *, settings=None, repeats: in
 
     from corob import __version__
     from corob.model.adaptive import AdaptiveTimeScale
-    from corob.sim import tempo
 
     src = load(name)
     if src.filter is None or not src.t0_s:
@@ -94,8 +100,8 @@ def build_adaptive_preset(name: str, out_dir=None, *, settings=None, repeats: in
                             "command": f"corob presets --adaptive {name}", "seed": 111,
                             "corob_version": __version__, "from": src.provenance},
                 notes=f"{name}'s CPG and filter; the CPG's time scale adapts to the beat (play.adaptive).")
-    p = replace(p, tempo=tempo.coverage_record(tempo.preset_tempo_map(p, repeats=tempo_repeats)))
-    return p.save(Path(out_dir if out_dir is not None else src.path.parent) / f"{p.name}.json")
+    folder = Path(out_dir if out_dir is not None else src.path.parent)
+    return with_tempo_map(p, repeats=tempo_repeats).save(folder / f"{p.name}.json")
 
 
 def build_paper_presets(out_dir, *, seed: int = 111, repeats: int = 5, names=None) -> list[Path]:
@@ -236,10 +242,6 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
                         "filter_objective": objective, "corob_version": __version__},
             notes=f"Evolved in corob's {body} body ({state.config.pop} x {state.generation + 1} generations).")
         if objective == "tempo":
-            from dataclasses import replace
-
-            from corob.sim import tempo
-
-            preset = replace(preset, tempo=tempo.coverage_record(tempo.preset_tempo_map(preset, repeats=3)))
+            preset = with_tempo_map(preset)
         written.append(preset.save(out_dir / f"{preset.name}.json"))
     return written

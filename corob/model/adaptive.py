@@ -275,9 +275,5 @@ class TimeScaleAdapter:
 
     def _hold(self) -> None:
         """The beats stopped: keep the lock period's own scale, without the feedback that answered the filter's pull."""
-        base = self._base_s()
-        if base is None or self.lock_s is None:
-            return
-        s = self.settings
         self._fb = 1.0
-        self.scale = min(max(self.lock_s / base, s.min_scale), s.max_scale)
+        self._retarget(self._n * units.STEP_S)

@@ -448,6 +448,17 @@ class AfterTheBeats:
     time_scale: tuple | None  #: the adaptive c at the end of each of those seconds, None without it
     returns_to_own: bool  #: within 10 % of T0 from 4 s after the last beat on (the fixed CPG's rule)
     keeps_tempo: bool  #: within 5 % of the beat-locked period (k T_b / 2 nearest lock_s) for the first 4 s after the last beat (the adaptive rule)
+    locked_s: float = 0.0  #: the beat-locked period: the multiple k T_b / 2 of half the beat period nearest lock_s
+
+    def holds_tempo(self, from_s: int = 0, for_s: int = 4) -> bool:
+        """Whether the gait stays within 5 % of the beat-locked period in each second from ``from_s`` to
+        ``from_s + for_s`` after the last beat (``keeps_tempo`` is from 0)."""
+        return _holds(self.periods_s, self.lock_s, self.locked_s, from_s, for_s)
+
+
+def _holds(periods, lock_s: float, locked_s: float, from_s: int, for_s: int) -> bool:
+    w = periods[from_s:from_s + for_s]
+    return lock_s > 0 and len(w) == for_s and all(abs(x - locked_s) <= 0.05 * locked_s for x in w)
 
 
 def _median_interval(events_per_limb, lo, hi) -> float:
@@ -495,6 +506,5 @@ def after_the_beats(cpg, filter, body="normal", *, t0_s: float, ratio: float, on
     # The beat-locked period: the multiple of half the beat period the gait kept under the beats.
     beat = units.steps_to_s(p)
     locked = max(1, round(2 * lock / beat)) * beat / 2
-    keeps = len(periods) >= 4 and lock > 0 and all(abs(x - locked) <= 0.05 * locked for x in periods[:4])
-    return AfterTheBeats(t0_s=t0_s, beat_s=units.steps_to_s(p), lock_s=lock, periods_s=periods, time_scale=scales,
-                         returns_to_own=own, keeps_tempo=keeps)
+    return AfterTheBeats(t0_s=t0_s, beat_s=beat, lock_s=lock, periods_s=periods, time_scale=scales,
+                         returns_to_own=own, keeps_tempo=_holds(periods, lock, locked, 0, 4), locked_s=locked)
