@@ -363,6 +363,8 @@ def close_all(session, prog: str, *, terminal=None, logger=None, viewer=None, wa
 
         t_end = session.frame * units.DECISION_S
         events = session.sound_events
-        write_wav(wav, mix(events, t_end + 0.1, sounds=sounds if sounds is not None and sounds is not SoundSet.OFF else SoundSet.BOTH))
+        # A silent run (--sound off) still writes what it would have played.
+        heard = sounds if sounds is not None and sounds is not SoundSet.OFF else SoundSet.BOTH
+        write_wav(wav, mix(events, t_end + 0.1, sounds=heard))
         print(f"{prog}: wrote {wav} ({t_end:.1f} s: {sum(1 for _, k in events if k < 0)} beats, "
               f"{sum(1 for _, k in events if k >= 0)} footsteps)", file=sys.stderr)

@@ -40,7 +40,8 @@ runpy.run_path(script, run_name="__main__")
 
 
 def export(rev: str, into: Path) -> Path:
-    """REV's tracked files (not runs/) under ``into``; a clear error when REV is not a revision."""
+    """REV's code (corob/, app/, benchmarks/) under ``into``, with this tree's presets; a clear error when
+    REV is not a revision."""
     try:
         sha = subprocess.run(["git", "rev-parse", "--verify", f"{rev}^{{commit}}"], cwd=ROOT, check=True,
                              capture_output=True, text=True).stdout.strip()
