@@ -74,7 +74,7 @@ def figures(text: str) -> dict[str, list[float]]:
     out = {}
     for line in text.splitlines():
         nums = NUMBER.findall(line)
-        if nums:
+        if nums and not line.startswith("measured on "):  # the machine's versions, not a figure
             out[" ".join(NUMBER.sub("#", line).split())] = [float(n) for n in nums]
     return out
 

@@ -126,4 +126,8 @@ def after(names, ratios=(0.8, 1.25)) -> int:
 
 
 if __name__ == "__main__":
+    from corob import fingerprint
+
+    # Where these figures were measured (docs/model.md §13), first, so a copied output keeps it.
+    print("measured on " + fingerprint.describe(fingerprint.current()), flush=True)
     raise SystemExit(main())

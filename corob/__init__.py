@@ -6,7 +6,7 @@ its own layer and the layers before it (``tests/test_structure.py`` checks it):
 
 1. foundations, at the top of the package: ``units`` (time bases, angle units), ``errors`` (user
    errors against bugs), ``checks`` (the valid range of every user-given value), ``seeds`` (the
-   seeds of an evaluation's runs);
+   seeds of an evaluation's runs), ``fingerprint`` (where a figure was measured, docs/model.md §13);
 2. ``model/``: ``genome``, ``neuron``, ``filter``, ``cpg``, ``stimulus``, ``adaptive`` (corob's
    adaptive time scale), ``reference`` (a plain NumPy port of the authors' step, for the
    exactness tests);
@@ -29,5 +29,5 @@ The model and every choice corob makes are described in ``docs/model.md`` (shipp
 
 __version__ = "0.1.0"
 
-__all__ = ["units", "errors", "checks", "seeds", "model", "paper", "measures", "sim", "media", "presets", "evolve",
+__all__ = ["units", "errors", "checks", "seeds", "fingerprint", "model", "paper", "measures", "sim", "media", "presets", "evolve",
            "cli", "__version__"]

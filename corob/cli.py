@@ -465,6 +465,20 @@ def _cmd_presets(args) -> int:
         path = champions.build_adaptive_preset(args.adaptive, repeats=args.repeats)
         print(f"wrote {path}")
         return _report_default(path.parent.parent)
+    if args.remeasure:
+        from corob import fingerprint
+
+        names = presets.available() if args.remeasure == "all" else args.remeasure.split(",")
+        for n in names:
+            presets.load(n)  # every name checked before hours of work
+        print(f"measuring on {fingerprint.describe(fingerprint.current())}")
+        for n in names:
+            p = presets.load(champions.remeasure(n).stem)
+            cov = presets.tempo_coverage(p)
+            print(f"{n}: T0 {p.t0_s or 0:.3f} s, F1..F4 " + " ".join(f"{x:.3f}" for x in p.fitness or ())
+                  + (f", mean Q {p.filter_scores['mean_Q']:.3f}" if p.filter_scores else "")
+                  + (f", coverage {cov[0]:.0%} / {cov[1]:.0%}" if p.tempo else ""), flush=True)
+        return _report_default(None)
     if args.record_tempo:
         names = presets.available() if args.record_tempo == "all" else args.record_tempo.split(",")
         for n in names:
@@ -685,6 +699,9 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
                     help="make NAME-adaptive: preset NAME played with corob's adaptive time scale, measured")
     pr.add_argument("--record-tempo", default=None, metavar="NAMES",
                     help="measure the tempo map of these presets (comma-separated, or all) and record it in their files")
+    pr.add_argument("--remeasure", default=None, metavar="NAMES",
+                    help="measure these presets again as they were measured (comma-separated, or all) and rewrite their "
+                         "figures and tempo maps, recording where (after a change of the locked versions)")
     pr.add_argument("--min-presets", type=checks.COUNT, default=3,
                     help="with --from-run: try further genomes of the run after the F*_m picks until this many are kept")
     pr.add_argument("--objective", choices=("gait", "tempo"), default="gait",

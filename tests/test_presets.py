@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
 
-from corob import presets, units
+from corob import fingerprint, presets, units
 from corob.evolve import champions
 from corob.paper import data as paperdata
 from corob.sim.body import Body
@@ -107,29 +108,104 @@ def bodies():
     return {"normal": Body("normal"), "short": Body("short")}
 
 
+#: How the drift test compares (docs/model.md §13): ``auto`` is exact where the preset was measured on the
+#: same bits key (corob.fingerprint) and across machines elsewhere; ``exact`` or ``cross`` force one.
+DRIFT_MODE = os.environ.get("COROB_DRIFT", "auto")
+HERE = fingerprint.current()
+#: The relative difference a machine may make to a figure of a run that is not chaotic: benchmarks/
+#: machine_spread.py measured at most 4e-13 across C libraries (glibc's FMA and plain variants of exp,
+#: sin, cos), docs/model.md §13; a changed model moves such figures by 1e-4 and more.
+MACHINE_RTOL = 1e-9
+
+
+def _exact_here(p) -> bool:
+    if DRIFT_MODE in ("exact", "cross"):
+        return DRIFT_MODE == "exact"
+    return fingerprint.same_bits(p.provenance.get("measured_on"), HERE)
+
+
+def _close(a, b) -> bool:
+    return abs(a - b) <= MACHINE_RTOL * max(1.0, abs(a), abs(b))
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_a_preset_never_drifts_from_the_code(name, bodies):
-    """Re-measure each preset as it was measured: T0, F1..F4, and Q, H at the five ratios (first seed)."""
+    """Re-measure each preset as it was measured: T0, F1..F4, and Q, H at the five ratios.
+
+    Where it was measured on the same bits key the numbers are the same bits (first seed of each
+    ratio).  Elsewhere a figure must agree to a machine's difference, unless its run is chaotic
+    here (a one-ulp nudge moves it further than that), when it is checked by its distribution.
+    Either way a change of the code, such as the neuron's adaptation constant scaled by 1.001,
+    fails: it moves the figures of runs that are not chaotic far more than a machine does.
+    """
     p = presets.load(name)
     b = bodies[p.body]
     seed = p.provenance.get("seed", 111)
+    exact = _exact_here(p)
+    where = ("exact: measured on these bits" if exact else
+             "across machines: " + "; ".join(fingerprint.differences(p.provenance.get("measured_on"), HERE)))
     t0 = natural_period_s(p.cpg, b, seed=seed)
-    assert abs(t0 - p.t0_s) <= units.STEP_S + 1e-9
+    assert abs(t0 - p.t0_s) <= units.STEP_S + 1e-9, where
     res = evaluate_cpg(p.cpg, b, seed=seed, repeats=3)
-    np.testing.assert_allclose(res.fitness, p.fitness, rtol=1e-9, atol=1e-9)  # the same seeds, the same numbers
+    if exact:
+        np.testing.assert_allclose(res.fitness, p.fitness, rtol=1e-9, atol=1e-9, err_msg=where)
+    else:
+        _fitness_holds_across_machines(p, b, seed, res, where)
     fs = p.filter_scores
     if fs is None:
         return
     # Each ratio's first recorded run again, with its own seeds (run k * repeats of the evaluation,
-    # ratio-major) and played as the preset records: the same numbers. Another seed is another run,
-    # and a chaotic CPG's Q need not fall within five runs' spread.
+    # ratio-major) and played as the preset records.
     s0 = sigma0(p.cpg, p.filter, seed=seed)
-    assert s0 == pytest.approx(fs["sigma0"], abs=1e-12)
+    assert s0 == pytest.approx(fs["sigma0"], abs=1e-12 if exact else 1e-9), where
     for k, ratio in enumerate(fs["ratios"]):
-        run = stimulated_run(p.cpg, p.filter, b, stimulus_period_steps(ratio, p.t0_s), ratio, p.t0_s, s0,
-                             seed=run_seeds(seed, k * fs["repeats"]).cpg, adaptive=p.adaptive)[0]
-        assert run.q == fs["Q_runs"][k][0], (name, ratio)
-        assert run.height == pytest.approx(fs["H_runs"][k][0], abs=1e-9), (name, ratio)
+        def run(i, nudge=0):
+            return stimulated_run(p.cpg, p.filter, b, stimulus_period_steps(ratio, p.t0_s), ratio, p.t0_s, s0,
+                                  seed=run_seeds(seed, k * fs["repeats"] + i).cpg, adaptive=p.adaptive,
+                                  nudge_ulps=nudge)[0]
+        first = run(0)
+        if exact:
+            assert first.q == fs["Q_runs"][k][0], (name, ratio, where)
+            assert first.height == pytest.approx(fs["H_runs"][k][0], abs=1e-9), (name, ratio, where)
+            continue
+        if _close(first.q, fs["Q_runs"][k][0]) and _close(first.height, fs["H_runs"][k][0]):
+            continue
+        nudged = run(0, nudge=1)
+        assert not (_close(first.q, nudged.q) and _close(first.height, nudged.height)), (
+            f"{name} at ratio {ratio}: Q {first.q} H {first.height} against the recorded {fs['Q_runs'][k][0]} "
+            f"{fs['H_runs'][k][0]}, in a run that is not chaotic here (a nudge gives Q {nudged.q}): the code "
+            f"changed ({where})")
+        # Chaotic here: the recorded median Q and H against the same seeds' runs on this machine.
+        runs = [first] + [run(i) for i in range(1, fs["repeats"])]
+        _within_spread(f"{name} Q at {ratio}", fs["Q"][k], [r.q for r in runs], fs["Q_runs"][k], where)
+        _within_spread(f"{name} H at {ratio}", fs["H"][k], [r.height for r in runs], fs["H_runs"][k], where)
+
+
+def _within_spread(what, recorded_median, here, recorded_runs, where):
+    """A chaotic figure's recorded median lies within what its runs spread over here and when it was
+    recorded, widened by half that spread: a machine reshuffles a chaotic run's outcome; a changed
+    model moves the whole distribution."""
+    pooled = list(here) + list(recorded_runs)
+    lo, hi = min(pooled), max(pooled)
+    pad = 0.5 * (hi - lo) + 1e-9
+    assert min(here) - pad <= recorded_median <= max(here) + pad, (
+        f"{what}: recorded median {recorded_median:.4f} outside this machine's runs {sorted(here)} ({where})")
+
+
+def _fitness_holds_across_machines(p, b, seed, res, where):
+    """F1..F4 to a machine's difference, or, where a nudge moves a figure further (chaotic here), the
+    recorded median within the spread of this machine's runs with and without the nudge."""
+    if all(_close(a, r) for a, r in zip(res.fitness, p.fitness)):
+        return
+    nudged = evaluate_cpg(p.cpg, b, seed=seed, repeats=3, nudge_ulps=1)
+    for k, (a, r) in enumerate(zip(res.fitness, p.fitness)):
+        if _close(a, r):
+            continue
+        assert not _close(a, nudged.fitness[k]), (
+            f"{p.name}: F{k + 1} {a} against the recorded {r}, in runs that are not chaotic here: the code changed "
+            f"({where})")
+        here = [e.fitness[k] for e in res.evaluations + nudged.evaluations]
+        _within_spread(f"{p.name} F{k + 1}", r, here, [], where)
 
 
 def test_a_corob_run_becomes_presets_of_its_upright_champions(tmp_path):
@@ -255,6 +331,9 @@ def test_a_presets_recorded_tempo_map_never_drifts(name, bodies):
     for rng in ("ratio", "bpm"):
         mine = [t for t in pts if t["range"] == rng]
         assert rec["coverage"][rng] == pytest.approx(np.mean([t["locked"] for t in mine]))
+    if not _exact_here(p):
+        _tempo_map_holds_across_machines(p, bodies[p.body])
+        return
     # One locked and one not from each range, where there are.
     picks = []
     for rng in ("ratio", "bpm"):
@@ -266,3 +345,24 @@ def test_a_presets_recorded_tempo_map_never_drifts(name, bodies):
         # Q exactly; H to the last bits (a mean over the run, whose summation order is not part of the model).
         assert tm.points[0].q == t["Q_runs"][0], (name, t["value"])
         assert tm.points[0].height == pytest.approx(t["H_runs"][0], abs=1e-9), (name, t["value"])
+
+
+#: Beats to lock (the median over a range's locked tempos) across machines: docs/model.md §13 measured
+#: how far a machine moves it; the README states it to this precision.
+LOCK_BEATS_ATOL = 0.5
+
+
+def _tempo_map_holds_across_machines(p, body):
+    """The headline figures of a tempo map on another machine: coverage of each range within one tempo,
+    the median beats to lock within :data:`LOCK_BEATS_ATOL` (the whole map again, as recorded)."""
+    from corob.sim import tempo
+
+    rec = p.tempo
+    tm = tempo.preset_tempo_map(p, repeats=int(rec["repeats"]), body=body)
+    where = "; ".join(fingerprint.differences(rec.get("measured_on") or p.provenance.get("measured_on"), HERE))
+    for rng in ("ratio", "bpm"):
+        n = sum(1 for t in rec["tempos"] if t["range"] == rng)
+        assert abs(tm.coverage(rng) - rec["coverage"][rng]) <= 1 / n + 1e-9, (p.name, rng, where)
+        lb_rec, lb_here = rec["median_lock_beats"][rng], tm.median_lock_beats(rng)
+        if lb_rec is not None and lb_here is not None:
+            assert abs(lb_here - lb_rec) <= LOCK_BEATS_ATOL, (p.name, rng, lb_here, lb_rec, where)

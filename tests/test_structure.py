@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: only from its own layer and those before it. A folder is one layer, except ``paper/``, whose
 #: data sits low and whose analyses sit on top; top-level modules are placed one by one.
 LAYERS = [
-    ("foundations", {"corob.units", "corob.errors", "corob.checks", "corob.seeds"}),
+    ("foundations", {"corob.units", "corob.errors", "corob.checks", "corob.seeds", "corob.fingerprint"}),
     ("model", {"corob.model"}),
     ("paper data", {"corob.paper.data"}),
     ("measures", {"corob.measures"}),
@@ -222,7 +222,7 @@ def test_the_folders_are_the_layers():
     """A newcomer reads the layers off the tree: every core module lives in a layer's folder, except the
     foundations, the store and the command line, which sit at the top of the package."""
     top = {m for m in CORE if m.count(".") == 1 and not _is_package(m, CORE)}
-    assert top == {"corob.units", "corob.errors", "corob.checks", "corob.seeds", "corob.presets", "corob.cli"}
+    assert top == {"corob.units", "corob.errors", "corob.checks", "corob.seeds", "corob.fingerprint", "corob.presets", "corob.cli"}
     folders = {m.split(".")[1] for m in CORE if m.count(".") >= 2}
     assert folders == {"model", "paper", "measures", "sim", "media", "evolve"}
     for m in CORE:
@@ -353,8 +353,8 @@ def test_corob_model_prints_a_section_of_the_shipped_doc(capsys):
     assert cli.main(["model", "6.3"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("### 6.3 ") and "### 6.4" not in out and "420" in out
-    assert cli.main(["model", "13"]) == 2
-    assert "no section 13; sections: 1, 1.1" in capsys.readouterr().err
+    assert cli.main(["model", "14"]) == 2
+    assert "no section 14; sections: 1, 1.1" in capsys.readouterr().err
 
 
 def test_errors_that_name_an_option_or_a_package_to_install_are_user_errors():

@@ -16,12 +16,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from corob import fingerprint
 from corob.measures import analysis
 from corob.measures.analysis import MIN_SWING_RATIO, UPRIGHT_H
 from corob.model.genome import CPGGenome, FilterGenome
 from corob.presets import Preset, PresetError, entrains_upright, load, paper_best_filter
 
-__all__ = ["measure", "with_tempo_map", "record_tempo", "build_adaptive_preset", "build_paper_presets", "build_run_presets"]
+__all__ = ["measure", "remeasure", "with_tempo_map", "record_tempo", "build_adaptive_preset", "build_paper_presets", "build_run_presets"]
 
 
 def measure(cpg, filter, body: str, *, seed: int = 111, repeats: int = 5, cpg_repeats: int = 3,
@@ -75,6 +76,33 @@ def record_tempo(name: str, *, repeats: int = 3) -> Path:
     return p.path
 
 
+def remeasure(name: str) -> Path:
+    """Measure preset ``name`` again as it was measured and rewrite its figures in its file.
+
+    The same seed, repeats and ratios, played as it records (filter, adaptive mode): T0, gait,
+    F1..F4, the filter scores and, where it has one, the tempo map (its recorded repeats).  The
+    genomes, the play settings, the paper's figures and the notes are kept; the provenance gains
+    where it was measured (``measured_on``, :func:`corob.fingerprint.current`).  After a change of
+    the locked versions (README, "Reproducibility") this re-records what the drift test checks.
+    """
+    from dataclasses import replace
+
+    from corob.sim import tempo
+
+    p = load(name)
+    doc = json.loads(p.path.read_text(encoding="utf-8"))
+    fs = p.filter_scores or {}
+    m = measure(p.cpg, p.filter, p.body, seed=p.provenance.get("seed", 111), repeats=fs.get("repeats", 5),
+                ratios=fs.get("ratios"), adaptive=p.adaptive)
+    doc.update(t0_s=m["t0_s"], gait=m["gait"], fitness=m["fitness"], filter_scores=m["filter_scores"])
+    doc["provenance"] = {**doc.get("provenance", {}), "measured_on": fingerprint.current()}
+    if p.tempo:
+        q = replace(p, t0_s=m["t0_s"], filter_scores=m["filter_scores"])
+        doc["tempo"] = tempo.coverage_record(tempo.preset_tempo_map(q, repeats=int(p.tempo.get("repeats", 3))))
+    p.path.write_text(json.dumps(doc, indent=1, ensure_ascii=False) + "\n")  # as written: "§" stays "§"
+    return p.path
+
+
 def build_adaptive_preset(name: str, out_dir=None, *, settings=None, repeats: int = 5, tempo_repeats: int = 3) -> Path:
     """``out_dir/<name>-adaptive.json`` (default: beside preset ``name``): it, played with corob's adaptive time scale.
 
@@ -98,7 +126,8 @@ def build_adaptive_preset(name: str, out_dir=None, *, settings=None, repeats: in
                 provenance={"source": f"{src.provenance.get('source', name)}; preset {name} played with corob's "
                                       f"adaptive time scale (corob.model.adaptive)",
                             "command": f"corob presets --adaptive {name}", "seed": 111,
-                            "corob_version": __version__, "from": src.provenance},
+                            "corob_version": __version__, "measured_on": fingerprint.current(),
+                            "from": src.provenance},
                 notes=f"{name}'s CPG and filter; the CPG's time scale adapts to the beat (play.adaptive).")
     folder = Path(out_dir if out_dir is not None else src.path.parent)
     return with_tempo_map(p, repeats=tempo_repeats).save(folder / f"{p.name}.json")
@@ -138,7 +167,8 @@ def build_paper_presets(out_dir, *, seed: int = 111, repeats: int = 5, names=Non
                         provenance={"source": "paper (Szorkovszky, Veenstra, Glette), data MIT: "
                                               "corob/data/paper/LICENSE",
                                     "command": f"corob presets --build-paper --seed {seed} --repeats {repeats}",
-                                    "seed": seed, "corob_version": __version__},
+                                    "seed": seed, "corob_version": __version__,
+                                    "measured_on": fingerprint.current()},
                         notes=notes)
         written.append(preset.save(out_dir / f"{c.name}.json"))
     return written
@@ -239,7 +269,8 @@ def build_run_presets(run_dir, out_dir, *, filter_pop: int = 92, filter_gens: in
                                   f"filter: surrogate evolution {fdir.name}",
                         "command": f"corob presets --from-run {run_dir}", "seed": 111,
                         "cpg_run_seed": state.config.seed, "filter_run_seed": seed,
-                        "filter_objective": objective, "corob_version": __version__},
+                        "filter_objective": objective, "corob_version": __version__,
+                        "measured_on": fingerprint.current()},
             notes=f"Evolved in corob's {body} body ({state.config.pop} x {state.generation + 1} generations).")
         if objective == "tempo":
             preset = with_tempo_map(preset)

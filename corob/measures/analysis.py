@@ -229,7 +229,9 @@ def limb_correlation(u, *, start_fraction: float = 0.5) -> tuple[np.ndarray, flo
         scale = 1.0 + np.abs(re).max(axis=0)
         moving = dx.std(axis=0) >= _REST_RTOL * scale
         ok = np.outer(moving, moving)
-        gram = xc.T @ xc
+        # Summed by NumPy's own reduction, not BLAS: OpenBLAS picks its kernel, and so its
+        # summation order, by CPU (docs/model.md §13).
+        gram = (xc[:, :, None] * xc[:, None, :]).sum(axis=0)
         denom = np.outer(norm, norm)
         np.divide(gram, denom, out=c, where=ok & (denom > 0))
         c = np.triu(c, k=1)
@@ -353,10 +355,10 @@ def wavelet_sync(u, period_s: float, *, dt_s: float = units.STEP_S, gamma: float
         raise ValueError(f"period_s must be positive, got {period_s!r}")
     x = np.diff(LIMB_SIGNS * _relu(a[:, :, 0]), axis=0)
     tw = np.arange(-0.5, 0.5, dt_s)
-    w = ((np.cos(2 * np.pi * tw / period_s) - np.exp(-0.5 / gamma**2))
-         * np.exp(-0.5 * (tw * gamma / period_s) ** 2))
+    w = ((_libm(math.cos, 2 * np.pi * tw / period_s) - math.exp(-0.5 / gamma**2))
+         * _libm(math.exp, -0.5 * (tw * gamma / period_s) ** 2))
     tg = np.arange(-2.0, 2.0, dt_s)
-    g = np.exp(-0.5 * (gamma2 * tg) ** 2)
+    g = _libm(math.exp, -0.5 * (gamma2 * tg) ** 2)
     out = _conv_same(x, w) / np.sum(w**2)
     sync = _conv_same(out**2, g)
     sync = np.maximum(sync, 0.0)  # FFT round-off can dip below zero where the power is ~0
@@ -365,6 +367,13 @@ def wavelet_sync(u, period_s: float, *, dt_s: float = units.STEP_S, gamma: float
         top = res.max() if res.size else 0.0
         res = res / top if top > 0 else np.zeros_like(res)
     return res
+
+
+def _libm(f, x: np.ndarray) -> np.ndarray:
+    """``f`` (a ``math`` function) on every element: the C library's result, the same on every CPU
+    with FMA, where NumPy's float64 ``cos`` and ``exp`` take another code path on AVX-512 CPUs
+    and differ in the last bits (docs/model.md §13). The kernels here have a few hundred points."""
+    return np.fromiter((f(v) for v in x.tolist()), dtype=np.float64, count=x.size)
 
 
 def _conv_same(x: np.ndarray, k: np.ndarray) -> np.ndarray:

@@ -35,7 +35,7 @@ from corob import units
 from corob.model.filter import FILTER_PACK_SIZE, N_FILTER, as_filter_genome, initial_filter_state, pack_filter
 from corob.model.genome import (FILTER_A, FILTER_B, FILTER_GAMMA, FILTER_KAPPA, FILTER_THRESHOLD, FILTER_U0,
                           IMPULSE_HEIGHT, CPGGenome, CPGParams, GenomeError)
-from corob.model.neuron import du_dtau, dv_dtau, relu
+from corob.model.neuron import du_dtau, dv_dtau, fma, relu
 
 __all__ = [
     "N_LIMBS",
@@ -65,9 +65,6 @@ _B, _GAM, _U0, _KAP, _A, _BIAS, _DRIVE, _W, _ADJ = 0, 1, 2, 3, 4, 5, 8, 11, 20
 
 _IMPULSE = IMPULSE_HEIGHT
 _DT = units.DT_CU  # numba freezes module floats into the kernels as constants
-# Fused multiply-add only: 1.4x faster population steps, results change in the last bits,
-# and no flag that assumes away NaN or inf (a diverging network must show up).
-_FASTMATH = {"contract"}
 # The filter's fixed neuron parameters (docs/model.md §3), frozen into the kernel like _DT.
 _FA, _FB, _FGAM, _FKAP, _FU0, _FTH = FILTER_A, FILTER_B, FILTER_GAMMA, FILTER_KAPPA, FILTER_U0, FILTER_THRESHOLD
 
@@ -98,12 +95,15 @@ def initial_cpg_state(seed) -> tuple[np.ndarray, np.ndarray]:
 
 
 # --------------------------------------------------------------------------------------
-# Compiled kernels.  Layout: u, v (12, B) with row 3*limb + neuron; cp (36, B); fp (69, B);
+# Compiled kernels.  No fast-math flag at all: the multiply-adds that make population steps
+# 1.4x faster are written as explicit fma (corob.model.neuron.fma), so LLVM has no choice that
+# depends on the target CPU (docs/model.md §13), and nothing assumes away NaN or inf (a
+# diverging network must show up).  Layout: u, v (12, B) with row 3*limb + neuron; cp (36, B); fp (69, B);
 # fu, fv (6, B); lp (B,); i_dc, stim (steps, B); fb (steps, 8, B) with row 4*neuron + limb
 # (neuron 0 = A, 1 = B); traces (steps, 12, B) and (steps, 4, B), or zero-length when off.
 
 
-@njit(inline="always", cache=True, error_model="numpy", fastmath=_FASTMATH)
+@njit(inline="always", cache=True, error_model="numpy")
 def _update(uu, vv, h0, h1, h2, a, kap, u0, bias, w0, w1, w2, bgain, gam, drive, coup, z, i_dc, dt):
     """One neuron's Euler step (docs/model.md §1.2) from pre-step values; returns (u, v).
 
@@ -112,15 +112,15 @@ def _update(uu, vv, h0, h1, h2, a, kap, u0, bias, w0, w1, w2, bgain, gam, drive,
     adds no array reference counting to the hot loop.
     """
     du = du_dtau(uu, vv, a, kap, u0, bias)
-    du += (w0 * h0 + w1 * h1) + w2 * h2
-    un = uu + dt * du
-    vn = vv + dt * dv_dtau(uu, vv, bgain, gam)
-    un += dt * coup
-    un += dt * (z + drive * i_dc)
+    du += fma(w2, h2, fma(w1, h1, w0 * h0))
+    un = fma(dt, du, uu)
+    vn = fma(dt, dv_dtau(uu, vv, bgain, gam), vv)
+    un = fma(dt, coup, un)
+    un = fma(dt, fma(drive, i_dc, z), un)
     return un, vn
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
+@njit(cache=True, error_model="numpy")
 def _flush_subnormal(v, fv):
     """Zero the v of neurons silent so long that v decayed below 1e-290.
 
@@ -138,17 +138,18 @@ def _flush_subnormal(v, fv):
                 fv[r, b] = 0.0
 
 
-@njit(inline="always", cache=True, error_model="numpy", fastmath=_FASTMATH)
+@njit(inline="always", cache=True, error_model="numpy")
 def _dot6(m0, m1, m2, m3, m4, m5, x0, x1, x2, x3, x4, x5):
-    return ((((m0 * x0 + m1 * x1) + m2 * x2) + m3 * x3) + m4 * x4) + m5 * x5
+    # Pairs summed as a tree: a chain of six fmas is the one-network step's critical path.
+    return (fma(m1, x1, m0 * x0) + fma(m3, x3, m2 * x2)) + fma(m5, x5, m4 * x4)
 
 
-@njit(inline="always", cache=True, error_model="numpy", fastmath=_FASTMATH)
+@njit(inline="always", cache=True, error_model="numpy")
 def _dot4(m0, m1, m2, m3, x0, x1, x2, x3):
-    return ((m0 * x0 + m1 * x1) + m2 * x2) + m3 * x3
+    return fma(m1, x1, m0 * x0) + fma(m3, x3, m2 * x2)
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
+@njit(cache=True, error_model="numpy")
 def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, use_fb, tr_u, tr_out, record,
          cpg_dt=_DT, tr_lp=None):
     """``steps`` Euler steps of B networks in place (docs/model.md §1.2, and 3.2 with ``has_filter``).
@@ -187,7 +188,7 @@ def _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, coupled, i_dc, stim, fb, u
                 for b in range(nb):
                     pulse[b] = stim[n, b]
             for b in range(nb):
-                lp[b] = lp[b] * fp[1, b] + (_IMPULSE * fp[0, b]) * pulse[b]
+                lp[b] = fma(lp[b], fp[1, b], (_IMPULSE * fp[0, b]) * pulse[b])
             for j in range(6):
                 for b in range(nb):
                     fh[j, b] = relu(fu[j, b])

@@ -12,6 +12,12 @@ is a libm call that stops LLVM from vectorising the population kernel across net
 NaN propagates through all of them: a diverging network must show up, not be hidden.
 Kernels use ``error_model='numpy'``: Python's ZeroDivisionError check in the gate's division
 is a branch that stops vectorisation, and 1/(1+exp(x)) never divides by zero anyway.
+
+Every multiply-add that the speed needs fused is written as :func:`fma` (LLVM's ``llvm.fma``,
+one rounding), and no fast-math flag lets LLVM fuse others: the compiler may not choose, so a
+kernel gives the same bits on every CPU and numba target (docs/model.md §13).  Where the target
+has FMA it is one instruction; where it has not (``NUMBA_CPU_NAME=generic``) it is libm's
+correctly rounded ``fma``, slower but the same number.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-__all__ = ["relu", "gate", "exp", "du_dtau", "dv_dtau", "gate_numpy"]
+__all__ = ["fma", "relu", "gate", "exp", "du_dtau", "dv_dtau", "gate_numpy"]
 
 _LOG2E = 1.4426950408889634
 _LN2_HI = 6.93147180369123816490e-01
@@ -42,27 +48,44 @@ def _bits_to_float(typingctx, bits):
     return sig, codegen
 
 
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (``llvm.fma.f64``): the same bits whatever the target CPU."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def fma(a, b, c):
+    """a * b + c with one rounding, for float64 (the kernels' only fused operation)."""
+    return _fma(float(a), float(b), float(c))
+
+
 @njit(inline="always", cache=True, error_model="numpy")
 def exp(x):
     """exp(x) for float64, about 1 ulp, vectorisable; inf above 709.78, 0 below -708 (no subnormals)."""
     # Clamp into the range where the exponent trick is valid; NaN fails both tests and stays NaN.
     xc = -708.0 if x < -708.0 else (709.0 if x > 709.0 else x)
-    k = np.floor(xc * _LOG2E + 0.5)
-    r = (xc - k * _LN2_HI) - k * _LN2_LO
+    k = np.floor(fma(xc, _LOG2E, 0.5))
+    r = fma(k, -_LN2_LO, fma(k, -_LN2_HI, xc))
     p = _C13
-    p = p * r + _C12
-    p = p * r + _C11
-    p = p * r + _C10
-    p = p * r + _C9
-    p = p * r + _C8
-    p = p * r + _C7
-    p = p * r + _C6
-    p = p * r + _C5
-    p = p * r + _C4
-    p = p * r + _C3
-    p = p * r + _C2
-    p = p * r + 1.0
-    p = p * r + 1.0
+    p = fma(p, r, _C12)
+    p = fma(p, r, _C11)
+    p = fma(p, r, _C10)
+    p = fma(p, r, _C9)
+    p = fma(p, r, _C8)
+    p = fma(p, r, _C7)
+    p = fma(p, r, _C6)
+    p = fma(p, r, _C5)
+    p = fma(p, r, _C4)
+    p = fma(p, r, _C3)
+    p = fma(p, r, _C2)
+    p = fma(p, r, 1.0)
+    p = fma(p, r, 1.0)
     # 2**k from its IEEE bits; a float product and fptosi vectorise where an int shift does not.
     scale = _bits_to_float(np.int64((k + 1023.0) * 4503599627370496.0))
     out = p * scale
@@ -91,13 +114,13 @@ def gate(u, kappa, u0):
 @njit(inline="always", cache=True, error_model="numpy")
 def du_dtau(u, v, a, kappa, u0, bias):
     """The neuron's own part of du/dtau: -u - a S v + c (coupling and inputs are added by the network)."""
-    return (-u - a * gate(u, kappa, u0) * v) + bias
+    return bias - fma(a * gate(u, kappa, u0), v, u)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
 def dv_dtau(u, v, b, gamma):
     """dv/dtau = -gamma v + b h(u)."""
-    return -gamma * v + b * relu(u)
+    return fma(b, relu(u), -(gamma * v))
 
 
 def gate_numpy(u, kappa, u0):

@@ -147,7 +147,7 @@ class Rollout:
 
 def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, stimulus=None,
             filter_seed: int | None = None, interp_chunks: int = 4, observer=None,
-            observe_every: int | None = None, detail: bool = False, adaptive=None) -> Rollout:
+            observe_every: int | None = None, detail: bool = False, adaptive=None, nudge_ulps: int = 0) -> Rollout:
     """Run the controller-body loop (:class:`corob.sim.robot.Robot`) for ``schedule.frames`` decisions.
 
     ``genome``: CPG genome or alleles; ``filter``: filter genome, alleles or None; ``stimulus``:
@@ -159,6 +159,9 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
     angles and foot contacts every frame (the evaluation does not need them).  Stops early,
     recording the reason, if the simulation goes unstable.  ``adaptive``: the adaptive time
     scale of a preset's play mode (:class:`corob.model.adaptive.AdaptiveTimeScale`) or None.
+    ``nudge_ulps`` raises the standing body by that many units in the last place of its height before
+    the first step: the size of a machine's difference, which tells a chaotic run from a changed one
+    (docs/model.md §13).
     """
     robot = Robot(genome, body, filter, interp_chunks, adaptive=adaptive)
     frames = schedule.frames
@@ -173,6 +176,12 @@ def rollout(genome, body: Body, schedule: Schedule, *, seed: int, filter=None, s
             raise ValueError(f"stimulus must be a 1-D train of at least {n_steps} steps, got shape {stim.shape}")
         stim = np.ascontiguousarray(stim[:n_steps, None])
     robot.reset(seed, filter_seed, burn_in_i_dc=schedule.burn_in_i_dc, theta_c=float(schedule.theta_c[0]))
+    if nudge_ulps:
+        # The base's free joint: qpos[2] is its height. The body is where a machine differs (MuJoCo's
+        # sin, cos and exp); a nudge of the CPG state decays to nothing in a silent neuron.
+        i = body.root_qpos_adr + 2
+        z = body.data.qpos[i]
+        body.data.qpos[i] = z + nudge_ulps * np.spacing(z)
 
     rec_u = np.empty((frames, spd, 12, 1))
     rec_out = np.zeros((frames, spd, 4, 1))
@@ -323,11 +332,11 @@ def _gait_of(u: np.ndarray):
 
 
 def evaluate_cpg_once(genome, body: Body, seed: int, theta_c_amplitude: float | None = None,
-                      interp_chunks: int = 4) -> CPGEvaluation:
-    """One evaluation on the three-stage schedule (docs/model.md §4)."""
+                      interp_chunks: int = 4, nudge_ulps: int = 0) -> CPGEvaluation:
+    """One evaluation on the three-stage schedule (docs/model.md §4); ``nudge_ulps`` as :func:`rollout`."""
     amp = body.morphology.theta_c_amplitude if theta_c_amplitude is None else theta_c_amplitude
     sched = cpg_schedule(amp)
-    r = rollout(genome, body, sched, seed=seed, interp_chunks=interp_chunks)
+    r = rollout(genome, body, sched, seed=seed, interp_chunks=interp_chunks, nudge_ulps=nudge_ulps)
     if r.unstable is not None:
         return CPGEvaluation(seed, UNSTABLE_FITNESS, (), 0.0, 0.0, 0, "walk", r.unstable)
     stages = stage_measures(r, sched.stage_frames)
@@ -340,7 +349,7 @@ def evaluate_cpg_once(genome, body: Body, seed: int, theta_c_amplitude: float | 
 
 
 def evaluate_cpg(genome, body="normal", *, seed: int = 111, repeats: int = 3,
-                 theta_c_amplitude: float | None = None) -> CPGResult:
+                 theta_c_amplitude: float | None = None, nudge_ulps: int = 0) -> CPGResult:
     """F1..F4 of a CPG genome on a body: the median over ``repeats`` evaluations with seeds seed, seed+1, ...
 
     ``theta_c_amplitude`` defaults to the body's (0.05 action units for the MuJoCo bodies;
@@ -351,7 +360,8 @@ def evaluate_cpg(genome, body="normal", *, seed: int = 111, repeats: int = 3,
     if theta_c_amplitude is not None:
         theta_c_amplitude = checks.THETA_C_AMPLITUDE.check(theta_c_amplitude, "theta_c_amplitude")
     b = body if isinstance(body, Body) else Body(body)
-    evals = tuple(evaluate_cpg_once(genome, b, seed + i, theta_c_amplitude) for i in range(repeats))
+    evals = tuple(evaluate_cpg_once(genome, b, seed + i, theta_c_amplitude, nudge_ulps=nudge_ulps)
+                  for i in range(repeats))
     fit = tuple(float(np.median([e.fitness[k] for e in evals])) for k in range(4))
     return CPGResult(fitness=fit, evaluations=evals, body=b.morphology.name)
 
@@ -399,7 +409,8 @@ class FilterRun:
 
 
 def stimulated_run(genome, filter, body: Body, period_steps: int, ratio: float, t0_s: float, sigma0: float, *,
-                   seed: int, jitter: float = 0.0, frames: int = 400, skip_every: int = 4, adaptive=None):
+                   seed: int, jitter: float = 0.0, frames: int = 400, skip_every: int = 4, adaptive=None,
+                   nudge_ulps: int = 0):
     """One stimulated run of the filter evaluation (docs/model.md §5): ``(FilterRun, Rollout, impulse train)``.
 
     A ``frames``-decision run at I_DC 0.5, theta_C 0, impulses every ``period_steps`` CPG steps
@@ -413,7 +424,7 @@ def stimulated_run(genome, filter, body: Body, period_steps: int, ratio: float, 
     train = impulse_train(period_steps, frames * units.STEPS_PER_DECISION, skip_every=skip_every, jitter=jitter,
                           seed=s.jitter)
     r = rollout(genome, body, sched, seed=s.cpg, filter=filter, stimulus=train, filter_seed=s.filter,
-                adaptive=adaptive)
+                adaptive=adaptive, nudge_ulps=nudge_ulps)
     if r.unstable is not None:
         return FilterRun(ratio, period_steps, 0.0, 0.0, 0.0, r.unstable), r, train
     t_out, q, swing = analysis.stimulated_run_scores(r.u, period_steps, ratio, t0_s, sigma0)

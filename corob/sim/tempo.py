@@ -30,7 +30,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from corob import units
+from corob import fingerprint, units
 from corob.errors import UserError
 from corob.measures import analysis
 from corob.measures.analysis import MIN_SWING_RATIO
@@ -353,6 +353,8 @@ def coverage_record(tmap: TempoMap) -> dict:
         "mean_Q": tmap.mean_q(), "seed": tmap.seed, "repeats": tmap.repeats,
         "ranges": {"ratio": list(RATIO_RANGE), "bpm": list(BPM_RANGE)},
         "adaptive": tmap.adaptive,
+        # Where it was measured: a chaotic run's verdict holds bit for bit only on the same bits key.
+        "measured_on": fingerprint.current(),
         "tempos": [{"range": p.range, "value": p.value, "period_steps": units.period_steps(p.period_s),
                     "locked": p.locked, "nm": p.nm, "Q": p.q, "H": p.height, "swing_ratio": p.swing_ratio,
                     "lock_beats": p.lock_beats, "Q_runs": list(p.q_runs), "H_runs": list(p.height_runs)}
