@@ -367,14 +367,8 @@ def _decide(side, front, gains, u, v, cp, fu, fv, lp, fp, has_filter, idc, stim,
     for n in range(steps):
         for r in range(8):
             fb[n, r, 0] = gains[0, r] * side + gains[1, r] * front
-    if cpg_dt == _DT:
-        # The step left to its default is a compile-time constant, as before the adaptive mode
-        # existed: a runtime dt changes how LLVM folds it, the last bits, and a chaotic CPG's run.
-        _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, True, idc, stim, fb, True, tr_u, tr_out, True,
-             tr_lp=tr_lp)
-    else:
-        _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, True, idc, stim, fb, True, tr_u, tr_out, True, cpg_dt,
-             tr_lp)
+    # One call whatever the step: with no fast-math flag, a runtime dt and the constant give the same bits.
+    _run(steps, u, v, cp, fu, fv, lp, fp, has_filter, True, idc, stim, fb, True, tr_u, tr_out, True, cpg_dt, tr_lp)
     for i in range(4):
         for k in range(2):
             h = u[3 * i + k, 0]
