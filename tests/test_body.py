@@ -325,7 +325,7 @@ def test_paper_zero_poses_stand(any_body, hip, leg, knee):
     any_body.reset(rad(hip), rad(leg), rad(knee))
     trace = run_constant(any_body, 5.0)
     assert any_body.instability() is None
-    assert trace[:, 0].min() > 0.75  # "upright" as the paper counts it (docs/model.md §13)
+    assert trace[:, 0].min() > 0.75  # "upright" as the paper counts it (docs/model.md §12)
     assert trace[:, 1].max() < 0.15
 
 

@@ -138,7 +138,7 @@ class Morphology:
     """
 
     name: str = "normal"
-    # Masses (docs/model.md §13).
+    # Masses (docs/model.md §12).
     base_mass_kg: float = 1.2
     shoulder_mass_kg: float = 0.145
     upper_leg_mass_kg: float = 0.148
