@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from corob import fingerprint
+
 ROOT = Path(__file__).resolve().parent.parent
 NUMBER = re.compile(r"(?<![A-Za-z_])[-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 
@@ -74,7 +76,7 @@ def figures(text: str) -> dict[str, list[float]]:
     out = {}
     for line in text.splitlines():
         nums = NUMBER.findall(line)
-        if nums and not line.startswith("measured on "):  # the machine's versions, not a figure
+        if nums and not line.startswith(fingerprint.LINE_PREFIX):  # the machine's versions, not a figure
             out[" ".join(NUMBER.sub("#", line).split())] = [float(n) for n in nums]
     return out
 

@@ -235,6 +235,5 @@ def main():
 if __name__ == "__main__":
     from corob import fingerprint
 
-    # Where these figures were measured (docs/model.md §13), first, so a copied output keeps it.
-    print("measured on " + fingerprint.describe(fingerprint.current()), flush=True)
+    print(fingerprint.line(), flush=True)  # first, so that a copied output keeps where it was measured
     main()

@@ -19,10 +19,12 @@ import os
 import platform
 from importlib import metadata
 
-__all__ = ["LIBRARIES", "current", "bits_key", "same_bits", "differences", "describe"]
+__all__ = ["LIBRARIES", "LINE_PREFIX", "current", "bits_key", "same_bits", "differences", "describe", "line"]
 
 #: The distributions whose versions decide the bits of corob's figures, and corob itself.
 LIBRARIES = ("corob", "mujoco", "numba", "llvmlite", "numpy", "scipy")
+#: How a benchmark's output says where it was measured; benchmarks/against.py skips such a line.
+LINE_PREFIX = "measured on "
 #: The CPU flags recorded; only ``fma`` and ``avx2`` (glibc's variant choice) are part of the bits key.
 _FLAGS = ("fma", "avx2", "avx512f")
 
@@ -120,3 +122,8 @@ def describe(fp: dict) -> str:
     libs = ", ".join(f"{k} {v[k]}" for k in ("mujoco", "numba", "numpy", "scipy", "python") if v.get(k))
     flags = "+".join(fp.get("flags") or ()) or "no FMA"
     return f"{fp.get('cpu')} ({fp.get('machine')}, {flags}; numba target {fp.get('numba_target')}; {fp.get('libc')}): {libs}"
+
+
+def line() -> str:
+    """The line a benchmark prints first: where its figures were measured (:data:`LINE_PREFIX` + :func:`describe`)."""
+    return LINE_PREFIX + describe(current())

@@ -36,7 +36,7 @@ st = cpg.initial_state(seed=111)
 stim = np.zeros(1200); stim[::40] = 1.0
 st, u = cpg.record(st, 1200, i_dc=0.5, stimulus=stim)
 r = rollout(p.cpg, Body(p.body), constant_schedule(0.5, 0.0, 30), seed=111, filter=p.filter,
-            stimulus=np.tile(stim, 1))
+            stimulus=stim)
 out = {"cpg": h(u), "wavelet": h(analysis.wavelet_sync(u, 0.4)), "corr": h(analysis.limb_correlation(u)[0]),
        "period": analysis.period_steps(u), "rollout": h(r.u), "position": h(r.position)}
 print(json.dumps(out))
