@@ -11,11 +11,17 @@ Syntax (``--input``), items of PATTERN separated by ``,`` or ``+``, each at most
                     move clipped to 0.45 period so beats never swap
 ``rampB/S``         the tempo glides linearly from BPM to B beats per minute over S seconds,
                     then stays at B (beats fall where the integrated tempo crosses a whole beat)
+``stepB@T``         a sudden tempo change: from T seconds on the tempo is B beats per minute
+                    (the next beat falls where the new tempo's count reaches it)
+``wanderF``         the tempo wanders slowly as a person's does: each beat period is scaled
+                    by exp(w), w a seeded random walk pulled back to 0 (sd F, F in [0, 0.25],
+                    correlated over about 8 beats)
 ``polyN:M``         N:M polyrhythm: BPM is the tempo of the N side (the robot's steps; the app
                     passes 60 / natural period) and the metronome sounds the M side: M evenly
                     spaced beats in every cycle of N steps, so the beat period is (60 / BPM) N / M
 ==================  ==========================================================================
 
+A person tapping: ``metronome:100:jitter0.05,wander0.05``; a tempo step: ``metronome:100:step160@10``.
 Example: ``metronome:100:poly2:3,skip4`` plays 150 beats per minute (3 beats per 2 steps of a
 robot stepping at 100 per minute) with every 4th beat silent.  BPM and a ramp's target lie in
 [20, 400]; N and M in [1, 16].  Silent beats still count as beats (for skip, pattern and
@@ -40,7 +46,10 @@ POLY_MAX = 16
 JITTER_MAX = 0.25
 #: Jitter displacements are clipped to this fraction of the period, so beats never swap order.
 JITTER_CLIP = 0.45
-_ITEMS = "skipN (N >= 2), a pattern of x and . (e.g. x.xx), jitterF (0 <= F <= 0.25), rampBPM/SECONDS, polyN:M"
+_ITEMS = ("skipN (N >= 2), a pattern of x and . (e.g. x.xx), jitterF (0 <= F <= 0.25), rampBPM/SECONDS, "
+          "stepBPM@SECONDS, wanderF (0 <= F <= 0.25), polyN:M")
+#: Beats over which a wandering tempo's random walk forgets where it was.
+WANDER_BEATS = 8.0
 _FORM = "metronome:BPM[:PATTERN]"
 
 
@@ -51,7 +60,8 @@ class MetronomeSpec:
     ``bpm``: starting tempo (of the steps, under ``poly``); ``skip_every``: 0 for none;
     ``pattern``: ``x``/``.`` cycle or None; ``jitter_frac``: sd of the beat displacement as a
     fraction of the local beat period; ``ramp_to_bpm``/``ramp_s``: both None or both set;
-    ``poly``: (steps, beats) or None.
+    ``poly``: (steps, beats) or None; ``step_to_bpm``/``step_at_s``: both None or both set;
+    ``wander``: sd of the tempo's slow random walk (log of the period).
     """
 
     bpm: float
@@ -61,9 +71,13 @@ class MetronomeSpec:
     ramp_to_bpm: float | None = None
     ramp_s: float | None = None
     poly: tuple[int, int] | None = None
+    step_to_bpm: float | None = None
+    step_at_s: float | None = None
+    wander: float = 0.0
 
     def __post_init__(self):
-        for name in ("bpm",) + (("ramp_to_bpm",) if self.ramp_to_bpm is not None else ()):
+        for name in ("bpm",) + (("ramp_to_bpm",) if self.ramp_to_bpm is not None else ()) \
+                + (("step_to_bpm",) if self.step_to_bpm is not None else ()):
             v = getattr(self, name)
             if not _is_number(v) or not BPM_RANGE[0] <= v <= BPM_RANGE[1]:
                 raise UserError(f"{name} must be in [{BPM_RANGE[0]:g}, {BPM_RANGE[1]:g}] beats per minute, got {v!r}")
@@ -79,6 +93,14 @@ class MetronomeSpec:
             raise UserError(f"ramp_to_bpm and ramp_s go together, got {self.ramp_to_bpm!r} and {self.ramp_s!r}")
         if self.ramp_s is not None and (not _is_number(self.ramp_s) or self.ramp_s <= 0):
             raise UserError(f"ramp_s must be a positive number of seconds, got {self.ramp_s!r}")
+        if (self.step_to_bpm is None) != (self.step_at_s is None):
+            raise UserError(f"step_to_bpm and step_at_s go together, got {self.step_to_bpm!r} and {self.step_at_s!r}")
+        if self.step_at_s is not None and (not _is_number(self.step_at_s) or self.step_at_s < 0):
+            raise UserError(f"step_at_s must be a number of seconds >= 0, got {self.step_at_s!r}")
+        if self.step_at_s is not None and self.ramp_s is not None and self.step_at_s < self.ramp_s:
+            raise UserError(f"a tempo step must come after the ramp ends ({self.ramp_s:g} s), got {self.step_at_s:g} s")
+        if not _is_number(self.wander) or not 0 <= self.wander <= JITTER_MAX:
+            raise UserError(f"wander must be in [0, {JITTER_MAX:g}], got {self.wander!r}")
         if self.poly is not None:
             ok = isinstance(self.poly, tuple) and len(self.poly) == 2 and all(
                 isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= POLY_MAX for v in self.poly)
@@ -106,8 +128,12 @@ class MetronomeSpec:
             items.append(f"skip{self.skip_every}")
         if self.pattern:
             items.append(self.pattern)
+        if self.step_to_bpm is not None:
+            items.append(f"step{self.step_to_bpm:g}@{self.step_at_s:g}")
         if self.jitter_frac:
             items.append(f"jitter{self.jitter_frac:g}")
+        if self.wander:
+            items.append(f"wander{self.wander:g}")
         return items
 
     def __str__(self) -> str:
@@ -166,6 +192,16 @@ def parse_metronome(text: str) -> MetronomeSpec:
                                  "rampBPM/SECONDS (e.g. ramp140/20)")
             kw["ramp_to_bpm"] = _number(text, to, f"{item!r}: the ramp's target BPM")
             kw["ramp_s"] = _number(text, dur, f"{item!r}: the ramp's duration in seconds")
+        elif item.startswith("step"):
+            key = "step"
+            to, at, when = item[4:].partition("@")
+            if not at:
+                raise _bad(text, f"{item!r}: step needs a tempo and a time, stepBPM@SECONDS (e.g. step160@10)")
+            kw["step_to_bpm"] = _number(text, to, f"{item!r}: the new tempo in BPM")
+            kw["step_at_s"] = _number(text, when, f"{item!r}: the time of the step in seconds")
+        elif item.startswith("wander"):
+            key = "wander"
+            kw["wander"] = _number(text, item[6:], f"{item!r}: wander's sd of the tempo")
         elif item.startswith("poly"):
             key = "poly"
             n, colon, m = item[4:].partition(":")
@@ -192,11 +228,35 @@ class _Schedule:
     def __init__(self, spec: MetronomeSpec, seed):
         self.spec = spec
         self._rng = np.random.default_rng(seed)
+        # The wander's own stream: adding it leaves every jitter draw where it was.
+        self._wander_rng = np.random.default_rng([0 if seed is None else int(seed), 1])
+        self._w = 0.0  # the wander's log period scale for the beat under way
+        self._t = 0.0  # the wandered time of beat self._k
         self._k = 0
         self._pending: list[float] = []  # drawn, sounding, not yet released; sorted
 
+    def _beats_at(self, t: float) -> float:
+        """How many beats the tempo before any step has counted by ``t`` s."""
+        s = self.spec
+        f0 = s.bpm * s.beats_per_step / 60.0
+        if s.ramp_to_bpm is None:
+            return f0 * t
+        f1 = s.ramp_to_bpm * s.beats_per_step / 60.0
+        d = s.ramp_s
+        if t >= d:
+            return (f0 + f1) / 2.0 * d + f1 * (t - d)
+        return f0 * t + (f1 - f0) / (2.0 * d) * t * t
+
     def nominal(self, k: int) -> float:
-        """The time (s) at which the integrated tempo reaches beat k, before jitter."""
+        """The time (s) at which the integrated tempo reaches beat k, before jitter and wander."""
+        s = self.spec
+        if s.step_to_bpm is not None:
+            before = self._beats_at(s.step_at_s)
+            if k >= before:
+                return s.step_at_s + (k - before) * 60.0 / (s.step_to_bpm * s.beats_per_step)
+        return self._unstepped(k)
+
+    def _unstepped(self, k: int) -> float:
         s = self.spec
         f0 = s.bpm * s.beats_per_step / 60.0  # beats per second
         if s.ramp_to_bpm is None:
@@ -215,14 +275,19 @@ class _Schedule:
     def until(self, t_end: float) -> list[float]:
         """The sounding beats not yet returned whose times are before ``t_end``, sorted."""
         s = self.spec
+        a = math.exp(-1.0 / WANDER_BEATS)
         while True:
             k = self._k
-            t, t_next = self.nominal(k), self.nominal(k + 1)
+            t = self._t if s.wander else self.nominal(k)
+            t_next = t + (self.nominal(k + 1) - self.nominal(k)) * math.exp(self._w)
             # A beat moves by less than half its period, so once a nominal time minus that
             # margin passes t_end, no later beat can fall before t_end.
             if t - 0.5 * (t_next - t) >= t_end:
                 break
             self._k += 1
+            if s.wander:
+                self._t = t_next
+                self._w = a * self._w + math.sqrt(1 - a * a) * s.wander * float(self._wander_rng.standard_normal())
             z = self._rng.standard_normal()  # drawn for silent beats too: skips move nothing
             t += float(np.clip(z * s.jitter_frac, -JITTER_CLIP, JITTER_CLIP)) * (t_next - t)
             sounding = not (s.skip_every and k % s.skip_every == 0)
@@ -278,8 +343,9 @@ class Metronome:
         self.lead_in_s = float(lead_in_s)
         self.device = device
         self.name = " ".join([f"metronome {spec.bpm:g} bpm"] + spec.items())
-        # A ramp has no one period: the live scores then estimate it from the beats.
-        self.period_hint_s = None if spec.ramp_to_bpm is not None else spec.period_s
+        # A ramp, a step or a wander has no one period: the live scores then estimate it from the beats.
+        steady = spec.ramp_to_bpm is None and spec.step_to_bpm is None and not spec.wander
+        self.period_hint_s = spec.period_s if steady else None
         self._lock = threading.Lock()
         self._live: _Schedule | None = None
         self._stream = None

@@ -10,6 +10,8 @@ file's default is its notes.  ``--list-inputs`` lists the audio and MIDI devices
 
 from __future__ import annotations
 
+import json
+import math
 import sys
 from pathlib import Path
 
@@ -54,6 +56,9 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=checks.DURATION_S, default=None, help="seconds (default: 20 headless, endless in a window)")
     p.add_argument("--rrd", default=None, help=f"record to this .rrd file (headless default: {DEFAULT_RRD})")
     p.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
+    p.add_argument("--json", action="store_true",
+                   help="print the run's scores as one JSON object on the last line of stdout, with locked_since_s: "
+                        "the simulated time from which the robot has been locked to the beats without a break (or null)")
     p.add_argument("--stim-window", type=checks.window_arg, default=None, metavar="ON:OFF",
                    help="stimulus only between these times in s (e.g. 8:16, as the paper's Fig 6)")
     p.add_argument("--i-dc", type=checks.I_DC, default=0.5)
@@ -245,6 +250,25 @@ def check_window_and_sound(args, prog: str, error=None, *, window: bool = True):
     return headless, sounds, check_wav(args.wav)
 
 
+def run_summary(session, name: str, source) -> dict:
+    """``--json``: the last scores, measured again at the run's end, and since when it has been locked."""
+    from corob import units
+
+    scores = session.tracker.scores(session.period_hint_s)
+    lock = session.tracker.lock()
+    first = lock.first_beat_s
+
+    def num(x):
+        return None if x is None or not math.isfinite(x) else round(float(x), 6)
+
+    return {"preset": name, "input": source.name, "simulated_s": round(session.frame * units.DECISION_S, 6),
+            "onsets": session.queue.total, "first_beat_s": num(first),
+            "locked_since_s": num(lock.since_s), "lock_nm": lock.nm,
+            "lock_beats_from_first": num(lock.beats_after(first)) if first is not None else None,
+            "lock_after_beats": num(lock.after_beats), "beat_period_s": num(lock.beat_period_s),
+            "scores": {k: (num(v) if isinstance(v, float) else v) for k, v in scores.items()}}
+
+
 def run(args) -> int:
     if args.list_inputs:
         print(list_inputs())
@@ -343,6 +367,8 @@ def run(args) -> int:
         pass
     finally:
         close_all(session, "corob play", terminal=terminal, logger=logger, viewer=viewer, wav=wav, sounds=sounds)
+    if args.json:
+        print(json.dumps(run_summary(session, name, source)))
     if speaker is not None:
         print(f"corob play: sound {speaker.summary()}", file=sys.stderr)
     elif viewer is None and args.sound not in (None, "off"):

@@ -28,9 +28,17 @@ class SyncTracker:
     """Live entrainment scores over a sliding window of the neurons and the onsets.
 
     Every update: the gait period (true autocorrelation lag), the paper's wavelet sync at the
-    stimulus period (mean over the last second), the PLV of gait events against onsets, and
-    the n:m locking (corob's own measures, :mod:`corob.measures.analysis`).
+    stimulus period (mean over the last second), the PLV of gait events against onsets, the
+    n:m locking, and since when the gait has been locked to the beats without a break
+    (:func:`corob.measures.analysis.beat_lock`; corob's own measures, :mod:`corob.measures.analysis`).
+    The lock looks further back than the window: the gait events of one limb and the onsets of
+    the last :data:`LOCK_MEMORY_S` are kept.
     """
+
+    #: How far back the lock is followed, s.
+    LOCK_MEMORY_S = 300.0
+    #: Gait events are read off the newest this many seconds, and kept once this far from its ends.
+    _EVENT_SPAN_S, _EVENT_EDGE_S = 2.0, 0.25
 
     def __init__(self, window_s: float = 8.0):
         self.window_steps = int(round(window_s / units.STEP_S))
@@ -38,6 +46,8 @@ class SyncTracker:
         self._n = 0  # steps written so far
         self.onsets: deque = deque()
         self.t_end = 0.0
+        self.lock_events: deque = deque()  # gait events of limb 0 (LH), s
+        self.lock_onsets: deque = deque()
 
     def add(self, u_steps: np.ndarray, onsets, t_end: float) -> None:
         """Append one decision's u (12, 4, 3) and its onset times; ``t_end`` = the session time at its end."""
@@ -51,10 +61,29 @@ class SyncTracker:
             self._ring[:k - cut] = u_steps[cut:]
         self._n += k
         self.onsets.extend(onsets)
+        self.lock_onsets.extend(onsets)
         self.t_end = t_end
         t_start = t_end - units.steps_to_s(min(self._n, self.window_steps))
         while self.onsets and self.onsets[0] < t_start:
             self.onsets.popleft()
+        self._add_events()
+        for q in (self.lock_onsets, self.lock_events):
+            while q and q[0] < t_end - self.LOCK_MEMORY_S:
+                q.popleft()
+
+    def _add_events(self) -> None:
+        """The newest gait events of limb 0, each kept once (a span's ends can cut or fake a peak)."""
+        span = min(self._n, int(round(units.s_to_steps(self._EVENT_SPAN_S))), self.window_steps)
+        if span < units.s_to_steps(1.0):
+            return
+        u = self.window()[-span:]
+        t0 = self.t_end - units.steps_to_s(span)
+        ev = analysis.event_times(analysis.limb_signal(u).real[:, 0], t0_s=t0)
+        last = self.lock_events[-1] if self.lock_events else -np.inf
+        for t in ev:
+            if t0 + self._EVENT_EDGE_S <= t <= self.t_end - self._EVENT_EDGE_S and t > last + 1.5 * units.STEP_S:
+                self.lock_events.append(float(t))
+                last = t
 
     def copy(self) -> "SyncTracker":
         """A snapshot to score on another thread while this one keeps filling."""
@@ -62,7 +91,12 @@ class SyncTracker:
         other.window_steps, other._n, other.t_end = self.window_steps, self._n, self.t_end
         other._ring = self._ring.copy()
         other.onsets = deque(self.onsets)
+        other.lock_events, other.lock_onsets = deque(self.lock_events), deque(self.lock_onsets)
         return other
+
+    def lock(self) -> analysis.BeatLock:
+        """Since when the gait has been locked to the beats (:func:`corob.measures.analysis.beat_lock`)."""
+        return analysis.beat_lock(np.asarray(self.lock_events), np.asarray(self.lock_onsets))
 
     def window(self) -> np.ndarray:
         """The window's u in time order, shape (n, 4, 3)."""
@@ -81,9 +115,12 @@ class SyncTracker:
     def scores(self, period_hint_s: float | None = None) -> dict:
         u = self.window()
         n = len(u)
-        out = {"gait_period_s": 0.0, "sync": 0.0, "plv": 0.0, "nm": "", "nm_index": 0.0, "stim_period_s": 0.0}
+        out = {"gait_period_s": 0.0, "sync": 0.0, "plv": 0.0, "nm": "", "nm_index": 0.0, "stim_period_s": 0.0,
+               "locked_since_s": None, "lock_nm": "", "lock_after_beats": None}
         if n < units.s_to_steps(2.0):  # too little gait to measure yet
             return out
+        lock = self.lock()
+        out.update(locked_since_s=lock.since_s, lock_nm=lock.nm, lock_after_beats=lock.after_beats)
         t0 = self.t_end - units.steps_to_s(n)
         out["gait_period_s"] = units.steps_to_s(analysis.period_steps(u))
         tin = self.stimulus_period_s(period_hint_s)

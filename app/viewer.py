@@ -68,6 +68,15 @@ class _History:
         return self.frames[i] if i >= 0 else None
 
 
+def lock_text(scores: dict) -> str:
+    """The lock in words: "locked 1:1 after 3 beats" (out of step for 3 beats first), or "not locked"."""
+    if scores.get("locked_since_s") is None:
+        return "not locked"
+    k = scores.get("lock_after_beats")
+    after = f" after {k:.0f} beat{'' if round(k) == 1 else 's'}" if k is not None else ""
+    return f"locked {scores.get('lock_nm', '')}{after}"
+
+
 class Viewer:
     """A session sink showing the robot; ``on_tap(t)`` and ``on_key(name)`` receive the keys.
 
@@ -179,12 +188,13 @@ class Viewer:
     @staticmethod
     def _texts(rec, scores: dict) -> tuple[str, str]:
         c = rec.controls
-        left = "\n".join(["I_DC", "theta_C", "stimulus", "gait period", "sync", "PLV", "n:m", "timing"])
+        left = "\n".join(["I_DC", "theta_C", "stimulus", "gait period", "sync", "PLV", "n:m", "timing", "in step"])
         right = "\n".join([
             f"{c['i_dc']:.2f}", f"{c['theta_c']:+.3f}", "on" if c["stimulus_on"] else "off",
             f"{scores.get('gait_period_s', 0.0):.3f} s", f"{scores.get('sync', 0.0):.3g}",
             f"{scores.get('plv', 0.0):.2f}", scores.get("nm") or "-",
             "BEHIND REAL TIME by %.0f ms" % (rec.behind_s * 1000) if rec.behind_s > 0.05 else "on time",
+            lock_text(scores),
         ])
         return left, right
 

@@ -154,3 +154,31 @@ def test_evaluate_preset_runs_the_robot_as_the_preset_plays_it(tmp_path, default
                              env={**__import__("os").environ, "COROB_PRESETS": str(tmp_path)})
         q[name] = json.loads(out.stdout)["filter"]["Q"][0]
     assert q["ADAPTIVE-3"] >= 0.9 > 0.5 > q[default.name]
+
+
+def test_a_tempo_step_is_taken_up_two_beats_after_it_and_a_persons_scatter_is_not_taken_for_one():
+    period = TimeScaleAdapter._beat_period
+    iv = [0.6] * 10
+    assert period(iv, 0.6) == pytest.approx(0.6)
+    iv += [0.375]
+    assert period(iv, 0.6) == pytest.approx(0.6)  # one short interval: a misplaced beat, perhaps
+    iv += [0.375]
+    assert period(iv, 0.6) == pytest.approx(0.375) and iv == [0.375, 0.375]  # two: the new tempo
+    rng = np.random.default_rng(3)
+    beats = np.cumsum(0.5 + 0.5 * 0.05 * rng.standard_normal(40))  # 5 % jitter
+    iv, p = [], None
+    for d in np.diff(beats):
+        iv.append(float(d))
+        p = period(iv, p)
+    assert p == pytest.approx(0.5, rel=0.04) and len(iv) == 39  # never reset by the scatter
+
+
+def test_a_multiple_at_the_edge_of_the_scale_is_not_walked_and_the_one_walked_keeps_its_head_start():
+    t0 = 0.2333
+    s = AdaptiveTimeScale(base_period_s=t0)
+    # 103 bpm: 1:1 asks for c = 2.49 of 2.5, with no room for the feedback: two steps a beat instead.
+    assert lock_period_s(60 / 103, t0, s) == pytest.approx(60 / 103 / 2)
+    border = 0.535  # about where 1:1 and 2:1 cost the same for this preset
+    a = lock_period_s(border, t0, s, keep=border / 2)
+    b = lock_period_s(border, t0, s, keep=border)
+    assert a == pytest.approx(border / 2) and b == pytest.approx(border)

@@ -449,3 +449,59 @@ def test_the_gait_kept_is_the_share_of_the_free_swing_capped_at_one():
     assert 0.3 < A.gait_kept(half, free) < 0.7
     assert A.gait_kept(0.0, free) == 0.0
     assert A.gait_kept(free, 0.0) == 0.0  # no free gait: nothing to keep
+
+
+# --- since when the gait is locked to the beats (A.beat_lock) -------------------------
+
+
+def _beats(period=0.5, n=40, start=0.2):
+    return start + period * np.arange(n)
+
+
+def test_steps_at_one_phase_of_every_beat_are_locked_one_to_one_from_the_first_step():
+    on = _beats()
+    ev = on[:-1] + 0.1  # every step 0.1 s after its beat
+    lock = A.beat_lock(ev, on)
+    assert lock.locked and lock.nm == "1:1"
+    assert lock.since_s == pytest.approx(ev[0])
+    assert lock.beats_after(on[0]) == pytest.approx(0.2)
+
+
+def test_two_steps_a_beat_are_a_two_to_one_lock_and_skipped_beats_do_not_break_it():
+    on = _beats()
+    ev = np.sort(np.concatenate([on[:-1] + 0.05, on[:-1] + 0.3]))
+    heard = np.delete(on, np.arange(0, on.size, 4))  # every 4th beat silent, as the paper's stimulus
+    lock = A.beat_lock(ev, heard)
+    assert lock.nm == "2:1" and lock.since_s <= heard[0] + 0.5
+
+
+def test_a_gait_a_little_off_the_beat_is_not_locked_though_every_short_window_looks_steady():
+    on = _beats(0.5, 60)
+    ev = 0.3 + 0.515 * np.arange(57)  # 3 % slow: a deaf robot near the tempo
+    lock = A.beat_lock(ev, on)
+    assert not lock.locked or lock.since_s > ev[-1] - 10 * 0.5  # never for long: 10 beats at most
+
+
+def test_the_lock_begins_where_the_steps_took_up_the_beat_and_counts_the_beats_out_of_step():
+    on = _beats(0.5, 40)
+    free = 0.25 + 0.37 * np.arange(12)  # the robot's own rhythm first ...
+    locked = on[10:-1] + 0.1  # ... then a step 0.1 s after every beat from beat 10
+    lock = A.beat_lock(np.concatenate([free[free < locked[0] - 0.2], locked]), on)
+    assert lock.nm == "1:1"
+    assert locked[0] - 1e-9 <= lock.since_s <= locked[1] + 1e-9
+    assert 9 <= lock.beats_after(on[0]) <= 11
+
+
+def test_a_tempo_step_is_counted_in_the_new_beats_and_the_slow_half_keeps_its_own_beats():
+    slow = 0.2 + 0.8 * np.arange(12)  # 75 bpm: its beats are not skipped beats of the 150 bpm after it
+    fast = slow[-1] + 0.4 * np.arange(1, 30)
+    on = np.concatenate([slow, fast])
+    ev = np.concatenate([slow[:-1] + 0.1, slow[:-1] + 0.5, fast[3:-1] + 0.1])
+    lock = A.beat_lock(np.sort(ev), on)
+    assert lock.nm == "1:1"
+    assert lock.beats_after(fast[0]) == pytest.approx(3.25, abs=0.5)
+
+
+def test_no_beats_no_lock():
+    lock = A.beat_lock([0.1, 0.5, 0.9], [])
+    assert not lock.locked and lock.beats_after(0.0) is None and lock.nm == ""

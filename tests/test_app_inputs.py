@@ -721,3 +721,24 @@ def test_terminal_taps_refuse_a_pipe():
     finally:
         os.close(r)
         os.close(w)
+
+
+def test_a_metronome_steps_its_tempo_at_a_time_and_wanders_as_a_person_does():
+    from app.metronome import Metronome, parse_metronome
+
+    beats = Metronome(parse_metronome("metronome:100:step160@10")).offline(20.0)
+    d = np.diff(beats)
+    assert np.allclose(d[beats[1:] < 10.0], 0.6) and np.allclose(d[beats[:-1] >= 10.0], 0.375)
+    # 16 2/3 beats counted by 10 s: the 17th comes a third of a new beat later.
+    assert beats[beats >= 10.0][0] == pytest.approx(10.0 + 0.375 / 3)
+    spec = parse_metronome("metronome:100:jitter0.05,wander0.05")
+    assert str(spec) == "metronome:100:jitter0.05,wander0.05"
+    w = Metronome(spec, seed=4).offline(120.0)
+    d = np.diff(w)
+    assert np.all(d > 0) and 0.03 < np.std(np.log(d)) < 0.15  # scattered, never swapped
+    # The wander moves the tempo slowly: 8-beat means spread, where jitter alone averages out.
+    means = np.convolve(d, np.ones(8) / 8, "valid")
+    still = np.diff(Metronome(parse_metronome("metronome:100:jitter0.05"), seed=4).offline(120.0))
+    assert np.std(means) > 2 * np.std(np.convolve(still, np.ones(8) / 8, "valid"))
+    with pytest.raises(ValueError, match="stepBPM@SECONDS"):
+        parse_metronome("metronome:100:step160")

@@ -5,6 +5,7 @@ The recordings are read back with Rerun's own reader (a local catalog server on 
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -130,3 +131,18 @@ def test_the_sync_score_rises_with_the_stimulus_and_falls_after_it(tmp_path):
     before, during, after = mean(5, 8), mean(13, 16.5), mean(23, 26)
     assert during > 1.3 * before
     assert during > 1.3 * after
+
+
+def test_json_says_since_when_the_robot_has_been_locked_and_it_relocks_within_beats_of_a_tempo_step(tmp_path):
+    p, _ = _play(["--duration", "14", "--input", "metronome:100:step160@8", "--json"], tmp_path)
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert out["lock_nm"] == "1:1" and out["beat_period_s"] == pytest.approx(0.375)
+    # The first beat at 160 bpm is at 8.0 s; locked again within 4 of its beats, and held since.
+    assert 8.0 <= out["locked_since_s"] <= 8.0 + 4 * 0.375
+    assert out["scores"]["locked_since_s"] == out["locked_since_s"]
+
+
+def test_json_reports_no_lock_for_a_robot_that_has_heard_nothing(tmp_path):
+    p, _ = _play(["--duration", "4", "--input", "metronome:100", "--stim-window", "30:40", "--json"], tmp_path)
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert out["locked_since_s"] is None and out["onsets"] == 0 and out["lock_nm"] == ""

@@ -353,8 +353,8 @@ def test_corob_model_prints_a_section_of_the_shipped_doc(capsys):
     assert cli.main(["model", "6.3"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("### 6.3 ") and "### 6.4" not in out and "420" in out
-    assert cli.main(["model", "14"]) == 2
-    assert "no section 14; sections: 1, 1.1" in capsys.readouterr().err
+    assert cli.main(["model", "15"]) == 2
+    assert "no section 15; sections: 1, 1.1" in capsys.readouterr().err
 
 
 def test_errors_that_name_an_option_or_a_package_to_install_are_user_errors():

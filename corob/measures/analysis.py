@@ -33,6 +33,8 @@ __all__ = [
     "LIMB_SIGNS",
     "MIN_LAG_STEPS",
     "limb_signal",
+    "BeatLock",
+    "beat_lock",
     "period_steps",
     "period_steps_batch",
     "period_s",
@@ -542,6 +544,181 @@ def nm_locking(event_times_s, onset_times_s, *, period_s: float | None = None,
     pg, _ = gait_phase_from_events(t, ev)
     ps, _ = stimulus_phase(t, on, period_s=period_s)
     return nm_locking_phases(pg, ps, max_n=max_n, max_m=max_m)
+
+
+# ---------------------------------------------------------------------------------------
+# Locked since when (corob's own): the lock a person sees come and go
+
+
+#: A window of gait events is phase locked when its n:m index is at least this.
+LOCK_MIN_INDEX = 0.7
+#: ... and its gait cycles per beat within this share of n/m.
+LOCK_RATIO_TOL = 0.1
+#: A lock without a break keeps the relative phase within this many cycles of where it stands:
+#: a gait slightly off the beat passes every short window but drifts out of the band.
+LOCK_BAND_CYCLES = 0.15
+#: The sliding window, in beats.
+LOCK_WINDOW_BEATS = 6.0
+
+
+@dataclass(frozen=True)
+class BeatLock:
+    """Since when a gait has been phase locked to the beats without a break (see :func:`beat_lock`).
+
+    ``since_s``: the time of the first gait event of the unbroken lock that lasts until the
+    last judged event, None when the gait is not locked there; ``n``:``m`` its lock (n gait
+    cycles per m beats; 0:0 when none); ``lost_s``: the last event of the lock before it (or
+    the first beat when there was none): the robot was out of step from ``lost_s`` to
+    ``since_s``; ``first_beat_s``, ``beat_period_s`` (the median of the last 8 intervals, skipped
+    beats filled in) and ``judged_to_s`` (the last event judged: a gait event's beat phase is known
+    once the next beat has come).
+    """
+
+    since_s: float | None
+    n: int
+    m: int
+    lost_s: float | None
+    first_beat_s: float | None
+    beat_period_s: float
+    judged_to_s: float | None
+    #: the beat times with skipped beats filled in, which count the beats between two times
+    grid: np.ndarray = field(default=None, repr=False, compare=False)
+
+    @property
+    def locked(self) -> bool:
+        return self.since_s is not None
+
+    @property
+    def nm(self) -> str:
+        return f"{self.n}:{self.m}" if self.n else ""
+
+    def beats_after(self, t_s: float) -> float | None:
+        """Beats from ``t_s`` (the first beat, a tempo change) until the lock began, counted on the
+        beats themselves (a tempo step changes what a beat is); None when not locked."""
+        if self.since_s is None or self.grid is None or self.grid.size < 2:
+            return None
+        idx = np.arange(self.grid.size, dtype=float)
+        g = self.grid
+        # Beyond the beats, the nearest interval's tempo carries on.
+        def phase(t):
+            if t <= g[0]:
+                return (t - g[0]) / (g[1] - g[0])
+            if t >= g[-1]:
+                return idx[-1] + (t - g[-1]) / (g[-1] - g[-2])
+            return float(np.interp(t, g, idx))
+        return max(0.0, phase(self.since_s) - phase(t_s))
+
+    @property
+    def after_beats(self) -> float | None:
+        """Beats out of step before this lock: from ``lost_s`` to ``since_s`` (what the window shows)."""
+        return None if self.lost_s is None else self.beats_after(self.lost_s)
+
+
+_NO_LOCK = dict(since_s=None, n=0, m=0, lost_s=None, judged_to_s=None)
+
+
+def _fill_gaps_local(onsets: np.ndarray, neighbours: int = 4) -> np.ndarray:
+    """:func:`_fill_gaps` for a tempo that changes: an interval is a skipped beat's gap when it
+    is about a whole multiple (>= 2) of the median of the ``neighbours`` intervals on each side,
+    not of the whole run's, so the slower half of a tempo step keeps its own beats."""
+    d = np.diff(onsets)
+    pieces = []
+    for i in range(d.size):
+        near = np.concatenate([d[max(0, i - neighbours):i], d[i + 1:i + 1 + neighbours]])
+        k = max(int(round(d[i] / np.median(near))), 1) if near.size else 1
+        pieces.append(onsets[i] + d[i] * np.arange(k) / k)
+    return np.concatenate(pieces + [onsets[-1:]])
+
+
+def _smooth_beats(grid: np.ndarray, half: int = 2) -> np.ndarray:
+    """Each beat moved to the mean of the ``half`` beats either side and itself (fewer at the ends,
+    symmetric, so a steady tempo's beats stay where they are): the pulse a listener hears in a
+    person's scattered beats.  5 % jitter at 2:1 spreads the raw beat phase of the steps by a
+    tenth of a cycle, and no gait could follow every misplaced beat."""
+    out = np.empty_like(grid)
+    n = grid.size
+    for i in range(n):
+        h = min(half, i, n - 1 - i)
+        out[i] = grid[i - h:i + h + 1].mean()
+    return out
+
+
+def _nearest_nm(ratio: float, max_n: int, max_m: int) -> tuple[int, int]:
+    pairs = [(n, m) for n in range(1, max_n + 1) for m in range(1, max_m + 1) if math.gcd(n, m) == 1]
+    return min(pairs, key=lambda nm: (abs(math.log(ratio * nm[1] / nm[0])), nm[0] + nm[1]))
+
+
+def beat_lock(event_times_s, onset_times_s, *, window_beats: float = LOCK_WINDOW_BEATS,
+              min_index: float = LOCK_MIN_INDEX, ratio_tol: float = LOCK_RATIO_TOL,
+              band_cycles: float = LOCK_BAND_CYCLES, max_n: int = 4, max_m: int = 4) -> BeatLock:
+    """Since when the gait events have been n:m phase locked to the onsets, without a break.
+
+    Each gait event gets its beat phase (beats since the first onset, linear between beats;
+    skipped beats filled in, each beat the mean of the 5 around it: the pulse, not each tap's
+    scatter).  The window ending at an event
+    holds the events of the last ``window_beats`` beats (at least 3); it is locked when its
+    gait cycles per beat are within ``ratio_tol`` of the nearest n/m (n, m <= 4, coprime) and
+    |mean exp(2 pi i n phase)| >= ``min_index`` (the n:m index at the events, where the
+    gait's own phase is a whole number of cycles).  The lock runs back from the last judged
+    event over locked windows of one n:m, as far as the relative phase n phase - m cycles,
+    averaged over each window, stays within ``band_cycles`` of where it stands over the last,
+    so a gait a little off the beat, which every short window passes, is not locked for long;
+    it began at the first step of the earliest such window from which no step is half a cycle
+    out.  Causal: only events up to the last onset
+    are judged, and each is judged from the past; a live tracker and a whole run give the
+    same answer up to the same time.
+    """
+    ev = np.unique(np.asarray(event_times_s, dtype=float).ravel())
+    on = np.unique(np.asarray(onset_times_s, dtype=float).ravel())
+    if on.size < 2:
+        return BeatLock(first_beat_s=float(on[0]) if on.size else None, beat_period_s=0.0, grid=on, **_NO_LOCK)
+    grid = _smooth_beats(_fill_gaps_local(on))
+    period = float(np.median(np.diff(grid[-9:])))
+    base = dict(first_beat_s=float(on[0]), beat_period_s=period, grid=grid)
+    ev = ev[(ev >= grid[0]) & (ev <= grid[-1])]
+    if ev.size < 3:
+        return BeatLock(**base, **_NO_LOCK)
+    phase = np.interp(ev, grid, np.arange(grid.size, dtype=float))  # in beats
+    k = np.arange(ev.size, dtype=float)  # gait cycles
+    locked = np.zeros(ev.size, dtype=bool)
+    nms = [(0, 0)] * ev.size
+    start = np.zeros(ev.size, dtype=np.int64)
+    for j in range(2, ev.size):
+        i = int(np.searchsorted(phase, phase[j] - window_beats, side="left"))
+        i = min(i, j - 2)
+        start[j] = i
+        span = phase[j] - phase[i]
+        if not span > 0:
+            continue
+        ratio = (j - i) / span
+        n, m = _nearest_nm(ratio, max_n, max_m)
+        nms[j] = (n, m)
+        if abs(ratio * m / n - 1.0) > ratio_tol:
+            continue
+        index = abs(np.mean(np.exp(2j * np.pi * n * phase[i:j + 1])))
+        locked[j] = index >= min_index
+    last = ev.size - 1
+    if not locked[last]:
+        return BeatLock(**base, since_s=None, n=0, m=0, lost_s=None, judged_to_s=float(ev[last]))
+    n, m = nms[last]
+    rel = n * phase - m * k
+    # Where the relative phase stands, a window at a time: a skipped beat every 4 or a person's
+    # scatter moves single steps by a fifth of a cycle while the lock holds.
+    mean_rel = np.array([rel[start[i]:i + 1].mean() if i >= 2 else np.nan for i in range(ev.size)])
+    centre = mean_rel[last]
+    j = last
+    while (j - 1 >= 2 and locked[j - 1] and nms[j - 1] == (n, m)
+           and abs(mean_rel[j - 1] - centre) <= band_cycles):
+        j -= 1
+    # The lock began at the first step of that window from which no step is half a cycle out:
+    # a window can hold steps from before the gait took up the beat's period.
+    first = j
+    while first - 1 >= start[j] and abs(rel[first - 1] - centre) <= 2 * band_cycles:
+        first -= 1
+    before = np.flatnonzero(locked[:j])
+    lost = float(ev[before[-1]]) if before.size else float(on[0])
+    return BeatLock(**base, since_s=float(ev[first]), n=n, m=m, lost_s=min(lost, float(ev[first])),
+                    judged_to_s=float(ev[last]))
 
 
 # ---------------------------------------------------------------------------------------

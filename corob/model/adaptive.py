@@ -16,7 +16,8 @@ periods P ago, P the multiple k T_b / 2 of half the beat period (k in ``multiple
 the Q score counts as locked) nearest the CPG's own period at c = 1 that the body can walk
 (c within ``min_scale``..``max_scale``).  That phase error e = log(t - t_K) - log(K P)
 moves c by exp(-gain e / K), so each window's error is corrected once.  The beat period comes
-from the onsets, with skipped beats filled in; when no onset has come for ``hold_beats`` beat
+from the onsets, with skipped beats filled in, and a person's tempo step is taken up two beats
+after it (docs/model.md §14); when no onset has come for ``hold_beats`` beat
 periods the beat is gone and c is kept at the lock period's own scale P / base: the robot walks on
 at the beat's tempo. (The feedback factor is dropped then: it made up for the filter's pull on
 the CPG, which goes with the beats; kept, the gait drifted 6-12 % off the tempo.)
@@ -118,24 +119,53 @@ class AdaptiveTimeScale:
         return TimeScaleAdapter(self)
 
 
-def lock_period_s(beat_period_s: float, base_period_s: float, settings: AdaptiveTimeScale) -> float:
+#: A multiple is walked only with this headroom inside the scale bounds, for the feedback to
+#: correct the filter's pull: at 103 bpm a 1:1 lock of the default asked for c = 2.49 of 2.5,
+#: the feedback hit the bound, and the gait never locked.
+_HEADROOM = 1.05
+#: The multiple walked now keeps this much head start (in log period) over the others, so a
+#: person's beat whose estimate wavers at the border between two does not flip the gait between
+#: them every beat (at 102 bpm with 5 % jitter: c between 1.15 and 2.3, and the robot fell).
+_KEEP_MARGIN = 0.15
+
+
+def lock_period_s(beat_period_s: float, base_period_s: float, settings: AdaptiveTimeScale,
+                  keep: float | None = None) -> float:
     """The lock period the adapter steers to: k T_b / 2 nearest (in log) the CPG's own period at c = 1.
 
-    Only multiples the body can walk (``min_scale`` .. ``max_scale`` x ``base_period_s``) are
-    candidates; when none is, the bound nearest to one (the best the body can do).
+    Only multiples the body can walk (``min_scale`` .. ``max_scale`` x ``base_period_s``, with
+    5 % headroom) are candidates; when none is, the bound nearest to one (the best the body can
+    do).  ``keep``: the lock period walked now; its multiple keeps a head start.
     """
     if not (beat_period_s > 0 and base_period_s > 0):
         raise UserError(f"periods must be positive, got beat {beat_period_s!r}, base {base_period_s!r}")
     lo, hi = settings.min_scale * base_period_s, settings.max_scale * base_period_s
     half = beat_period_s / 2
     mult = [k * half for k in settings.multiples]
-    exact = [(k, p) for k, p in zip(settings.multiples, mult) if lo <= p <= hi]
+    exact = [(k, p) for k, p in zip(settings.multiples, mult) if lo * _HEADROOM <= p <= hi / _HEADROOM]
     if exact:
+        kept = None if keep is None else round(2 * keep / beat_period_s)
+
         # Nearest the CPG's own period in log, the preferred multiple (1:1, a trot's footfall
         # pair on every beat) given a head start of prefer_margin.
-        return min(exact, key=lambda kp: abs(math.log(kp[1] / base_period_s))
-                   + (0.0 if kp[0] == settings.prefer else settings.prefer_margin))[1]
+        def cost(kp):
+            k, p = kp
+            return (abs(math.log(p / base_period_s)) + (0.0 if k == settings.prefer else settings.prefer_margin)
+                    - (_KEEP_MARGIN if k == kept else 0.0))
+
+        return min(exact, key=cost)[1]
     return min((min(max(p, lo), hi) for p in mult), key=lambda c: min(abs(math.log(c / p)) for p in mult))
+
+
+#: Intervals the beat period is the median of: a person's beat scatters (5 % jitter moved the
+#: median of 8 by +-3 %, and the gait with it); a tempo step is caught apart (_STEP_*).
+_INTERVALS = 16
+#: A new tempo: two intervals in a row at least this far (as a share) from the beat period ...
+_STEP_MIN = 0.08
+#: ... or this many times the beat's own scatter (robust sd of its intervals), whichever is more ...
+_STEP_SIGMAS = 3.0
+#: ... that agree with each other to this share.
+_STEP_AGREE = 0.1
 
 
 class TimeScaleAdapter:
@@ -154,6 +184,7 @@ class TimeScaleAdapter:
         self._events: list[float] = []  # times of the recent gait events, s
         self._last_scale = 1.0  # c over the last gait cycle (its period is about c x base)
         self._onsets: list[float] = []
+        self._intervals: list[float] = []  # between onsets, since the tempo last changed
         self._bases: list[float] = []
         self._free: list[float] = []  # period / c of cycles run without beats
         self._fb = 1.0  # the feedback factor on top of the feed-forward P / base
@@ -171,20 +202,46 @@ class TimeScaleAdapter:
         return self._n * units.STEP_S - self._onsets[-1] <= self.settings.hold_beats * self.beat_period_s
 
     def _onset(self, t: float) -> None:
-        on = self._onsets
+        on, iv = self._onsets, self._intervals
         if on and self.beat_period_s is not None and t - on[-1] > 2 * self.settings.hold_beats * self.beat_period_s:
             on.clear()  # the beats stopped and started again: a new tempo
+            iv.clear()
             self.beat_period_s = None
+        if on:
+            iv.append(t - on[-1])
+            del iv[:-_INTERVALS]
         on.append(t)
         del on[:-8]
-        if len(on) < 2:
+        if not iv:
             return
-        d = np.diff(on)
-        unit = d.min()
-        # A skipped beat leaves a gap of a whole number of beat periods: divide it out.
-        k = np.maximum(np.round(d / unit), 1.0)
-        self.beat_period_s = float(np.median(d / k))
+        self.beat_period_s = self._beat_period(iv, self.beat_period_s)
         self._retarget(t)
+
+    @staticmethod
+    def _beat_period(iv: list, period: float | None) -> float:
+        """The beat period from the intervals since the tempo last changed (``iv``, changed in place).
+
+        A skipped beat leaves a gap of a whole number of beat periods: it is divided out.  Two
+        intervals in a row that agree with each other but not with the beat are a new tempo
+        (a person's step from 100 to 160 bpm, or back): the beat period is theirs at once, two
+        beats after the change, where the median of the intervals would take half of them.  How far an interval
+        must stray to count grows with the beat's own scatter, so a person's wandering beat is
+        not taken for a step.
+        """
+        d = np.asarray(iv)
+        if period is None:
+            unit = d.min()
+            return float(np.median(d / np.maximum(np.round(d / unit), 1.0)))
+        k = np.maximum(np.round(d / period), 1.0)
+        dev = d / (k * period) - 1.0
+        if d.size >= 2:
+            scatter = 1.4826 * float(np.median(np.abs(dev[:-2]))) if d.size > 4 else 0.0
+            strays = max(_STEP_MIN, _STEP_SIGMAS * scatter)
+            a, b = d[-2], d[-1]
+            if abs(b / a - 1.0) <= _STEP_AGREE and min(dev[-2] * np.sign(dev[-1]), abs(dev[-1])) > strays:
+                iv[:] = [a, b]
+                return float(0.5 * (a + b))
+        return float(np.median(d / k))
 
     def _base_s(self) -> float | None:
         """The CPG's own period at c = 1: the median of period / c over recent free cycles (else any)."""
@@ -199,7 +256,7 @@ class TimeScaleAdapter:
         if base is None or self.beat_period_s is None:
             return
         s = self.settings
-        lock = lock_period_s(self.beat_period_s, base, s)
+        lock = lock_period_s(self.beat_period_s, base, s, keep=self.lock_s)
         if self.lock_s is None or abs(math.log(lock / self.lock_s)) > 0.02:
             self.lock_s = lock
             self._since = t  # the phase error counts only steps taken at this target
