@@ -1,12 +1,20 @@
-"""Taps from keys: :class:`TapSource` (an OnsetSource fed by ``tap()``) and :class:`TerminalTaps`.
+"""Taps from keys: :class:`TapSource` (an OnsetSource fed by ``tap()``), :class:`TerminalTaps`
+and :class:`WindowKeyTaps`.
 
 A tap's time is the ``time.perf_counter()`` of the key event, taken by whoever sees the event
-(the viewer's key callback, or the terminal reader here) and handed to ``tap(t)``.
+(the window's own key listener, the viewer's key callback, or the terminal reader here) and
+handed to ``tap(t)``.  The viewer's key callback runs when MuJoCo's render loop polls its
+events, once per rendered frame: under a software GL that is every 0.1-0.2 s, and taps sent
+0.52 s apart +-3 % arrived 0.32-0.71 s apart, a beat no one could follow.
+:class:`WindowKeyTaps` reads the window's key presses from the X server on a connection of its
+own, stamped with the server's own event times, so a tap is placed to the millisecond however
+slowly the window draws.
 """
 
 from __future__ import annotations
 
 import collections
+import math
 import os
 import select
 import sys
@@ -17,7 +25,7 @@ import numpy as np
 
 from corob.errors import UserError
 
-__all__ = ["TapSource", "TerminalTaps", "KeyboardInputError"]
+__all__ = ["TapSource", "TerminalTaps", "WindowKeyTaps", "KeyboardInputError"]
 
 
 class KeyboardInputError(UserError, RuntimeError):
@@ -171,3 +179,103 @@ def _split_keys(data: str) -> list[str]:
             keys.append(data[i])
             i += 1
     return keys
+
+
+class WindowKeyTaps:
+    """Space-bar presses in this process's X11 windows, read from the X server on a thread of their own.
+
+    ``WindowKeyTaps(on_tap).start()`` returns False (and does nothing) where it cannot work: no
+    X display (Wayland without Xwayland, macOS, Windows), or no python-xlib; the caller then
+    keeps its window's own key callback.  X delivers a key press to the window with the focus,
+    to every client that asked for it, so this sees exactly the presses the window sees.  The
+    tap's time is the event's server time (milliseconds), put on the ``perf_counter`` clock by
+    the smallest offset seen so far: the delivery delay is then at most a millisecond or two.
+    """
+
+    #: How long to wait for the window to be mapped, s.
+    FIND_S = 10.0
+
+    def __init__(self, on_tap, pid: int | None = None):
+        self.on_tap = on_tap
+        self.pid = os.getpid() if pid is None else int(pid)
+        self.active = False
+        self.presses = 0
+        self._stop = threading.Event()
+        self._thread = None
+        self._display = None
+
+    def start(self) -> bool:
+        if not os.environ.get("DISPLAY"):
+            return False
+        try:
+            from Xlib import display as xdisplay
+        except ImportError:
+            return False
+        try:
+            self._display = xdisplay.Display()
+        except Exception:  # noqa: BLE001 - no X server to talk to: the window's callback it is
+            return False
+        self._thread = threading.Thread(target=self._run, name="corob-keys", daemon=True)
+        self._thread.start()
+        return True
+
+    def _windows(self):
+        from Xlib import X, error
+
+        d = self._display
+        pid_atom = d.intern_atom("_NET_WM_PID")
+        found, todo = [], [d.screen().root]
+        while todo:
+            w = todo.pop()
+            try:
+                prop = w.get_full_property(pid_atom, X.AnyPropertyType)
+                if prop is not None and len(prop.value) and int(prop.value[0]) == self.pid:
+                    found.append(w)
+                todo.extend(w.query_tree().children)
+            except error.XError:
+                continue  # a window that went away meanwhile
+        return found
+
+    def _run(self) -> None:
+        import select as _select
+
+        from Xlib import X, XK
+
+        d = self._display
+        deadline = time.monotonic() + self.FIND_S
+        windows = []
+        while not windows and not self._stop.is_set() and time.monotonic() < deadline:
+            windows = self._windows()
+            if not windows:
+                time.sleep(0.1)
+        if not windows:
+            d.close()
+            return
+        for w in windows:
+            w.change_attributes(event_mask=X.KeyPressMask)
+        d.sync()
+        space = d.keysym_to_keycode(XK.XK_space)
+        offset = math.inf
+        self.active = True
+        try:
+            while not self._stop.is_set():
+                if not d.pending_events():
+                    _select.select([d.fileno()], [], [], 0.05)
+                    if not d.pending_events():
+                        continue
+                ev = d.next_event()
+                now = time.perf_counter()
+                if ev.type != X.KeyPress or ev.detail != space:
+                    continue
+                offset = min(offset, now - ev.time / 1000.0)
+                self.presses += 1
+                self.on_tap(ev.time / 1000.0 + offset)
+        finally:
+            self.active = False
+            d.close()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+

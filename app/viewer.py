@@ -81,12 +81,13 @@ class Viewer:
     """A session sink showing the robot; ``on_tap(t)`` and ``on_key(name)`` receive the keys.
 
     ``show_ui``: MuJoCo's left and right panels at the start (off: the window is for
-    watching).  After :meth:`start`, :attr:`lamp_log` holds ``(session time shown, lamp on)``
+    watching).  ``x_keys``: read the space bar from the X server (:class:`app.keyboard.WindowKeyTaps`)
+    where there is one, not from the render loop's key callback.  After :meth:`start`, :attr:`lamp_log` holds ``(session time shown, lamp on)``
     for every displayed picture and :attr:`syncs` counts them (the tests read both).
     """
 
     def __init__(self, body, *, on_tap=None, on_key=None, title_lines=(), show_ui: bool = False, texts=None,
-                 figures=None, help_text: str = HELP):
+                 figures=None, help_text: str = HELP, x_keys: bool = True):
         import mujoco
         import mujoco.viewer
 
@@ -131,6 +132,12 @@ class Viewer:
             cam.elevation = -18.0
             cam.azimuth = 135.0
         self._figures = _Figures(figures)
+        self._xkeys = None
+        if on_tap is not None and x_keys:
+            from .keyboard import WindowKeyTaps
+
+            keys = WindowKeyTaps(on_tap)
+            self._xkeys = keys if keys.start() else None
         self._overlay = None
         self._overlay_lock = threading.Lock()
         self._overlay_thread = None
@@ -145,7 +152,9 @@ class Viewer:
         t = time.perf_counter()  # the tap's time is the key event's, not when the session reads it
         name = KEYS.get(keycode)
         if name == "tap":
-            if self.on_tap is not None:
+            # Where the X server is read directly (app.keyboard.WindowKeyTaps), the tap is its:
+            # this callback comes only when the render loop polls, up to a frame late.
+            if self.on_tap is not None and not (self._xkeys is not None and self._xkeys.active):
                 self.on_tap(t)
         elif name is not None and self.on_key is not None:
             self.on_key(name)
@@ -287,6 +296,8 @@ class Viewer:
 
     def close(self) -> None:
         self._stop.set()
+        if self._xkeys is not None:
+            self._xkeys.stop()
         # Both threads end before the window does: the overlay thread may be waiting for the
         # render thread to take its figures, and closing under it crashes the process.
         for th in (self._thread, self._overlay_thread):

@@ -38,7 +38,7 @@ SCRIPT = textwrap.dedent("""
     p = presets.load("S5-4")
     body = Body(p.body)
     taps = TapSource()
-    viewer = Viewer(body, on_tap=taps.tap, title_lines=["test"])
+    viewer = Viewer(body, on_tap=taps.tap, title_lines=["test"], x_keys=False)  # the callback's path
 
     class Impulses:
         def __init__(self): self.steps = []
@@ -84,3 +84,48 @@ def test_corob_play_runs_in_a_window(display, tmp_path):
                         "--rrd", str(rrd)], env=env, capture_output=True, text=True, timeout=180)
     assert p.returncode == 0, p.stderr
     assert "2.0 s simulated" in p.stderr and rrd.stat().st_size > 10_000
+
+
+@pytest.mark.skipif(shutil.which("xdotool") is None, reason="needs xdotool (apt install xdotool)")
+def test_a_persons_space_bar_taps_in_the_window_lock_the_default_within_six_beats(display, tmp_path):
+    """Real key presses (XTest, as a keyboard makes them) at 115 bpm with a person's 3 % scatter:
+    the taps keep their timing however slowly the window draws, and the robot locks."""
+    import json
+    import time
+
+    import numpy as np
+
+    env = {**os.environ, "DISPLAY": display, "MUJOCO_GL": "glfw"}
+    play = subprocess.Popen([sys.executable, "-m", "app.cli", "play", "--input", "keyboard", "--duration", "16",
+                             "--rrd", str(tmp_path / "taps.rrd"), "--sound", "off", "--json"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wid = ""
+        for _ in range(240):  # until the window is mapped (a first run compiles the kernels)
+            r = subprocess.run(["xdotool", "search", "--onlyvisible", "--name", "corob"], env=env,
+                               capture_output=True, text=True)
+            wid = r.stdout.split()[0] if r.stdout.split() else ""
+            if wid or play.poll() is not None:
+                break
+            time.sleep(0.25)
+        assert wid, play.communicate()[1]
+        time.sleep(1.5)
+        geo = dict(line.split("=") for line in subprocess.run(
+            ["xdotool", "getwindowgeometry", "--shell", wid], env=env, capture_output=True, text=True).stdout.split())
+        subprocess.run(["xdotool", "mousemove", str(int(geo["X"]) + 200), str(int(geo["Y"]) + 200)], env=env, check=True)
+        rng = np.random.default_rng(5)
+        gaps = 60 / 115 * (1 + 0.03 * rng.standard_normal(14))
+        cmd = ["xdotool"]
+        for g in gaps:  # one process: its sleeps keep the person's timing, not a process start's
+            cmd += ["key", "space", "sleep", f"{g:.3f}"]
+        subprocess.run(cmd, env=env, check=True, timeout=30)
+        out, err = play.communicate(timeout=120)
+    finally:
+        if play.poll() is None:
+            play.kill()
+    assert play.returncode == 0, err
+    res = json.loads(out.strip().splitlines()[-1])
+    assert res["onsets"] == 14, res
+    assert res["beat_period_s"] == pytest.approx(60 / 115, rel=0.05)  # the taps' own tempo arrived
+    assert res["lock_nm"] and res["lock_beats_from_first"] <= 6, res
+

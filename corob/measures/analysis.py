@@ -715,8 +715,12 @@ def beat_lock(event_times_s, onset_times_s, *, window_beats: float = LOCK_WINDOW
     first = j
     while first - 1 >= start[j] and abs(rel[first - 1] - centre) <= 2 * band_cycles:
         first -= 1
-    before = np.flatnonzero(locked[:j])
-    lost = float(ev[before[-1]]) if before.size else float(on[0])
+    # Out of step from the end of the lock before (the last locked window before the last
+    # unlocked one) until now; never locked before: from the first beat.
+    judged = np.arange(ev.size) >= 2
+    out = np.flatnonzero(judged[:j] & ~locked[:j])
+    earlier = np.flatnonzero(locked[:out[-1]]) if out.size else np.zeros(0, dtype=np.int64)
+    lost = float(ev[earlier[-1]]) if earlier.size else float(on[0])
     return BeatLock(**base, since_s=float(ev[first]), n=n, m=m, lost_s=min(lost, float(ev[first])),
                     judged_to_s=float(ev[last]))
 
