@@ -3,7 +3,7 @@
 Inputs (``--input``): ``keyboard`` (space bar in the viewer, or in the terminal), ``mic``
 (``mic:DEVICE`` for a given one), an audio file path, a MIDI file (``FILE.mid``), a MIDI input
 (``midi[:PORT]``), or ``metronome[:BPM[:PATTERN]]`` (``metronome`` alone plays at the preset's
-natural period / 0.8, see ``app.metronome``).  ``--events`` picks what an audio input hands
+natural period / 0.8, see ``corob.model.metronome``).  ``--events`` picks what an audio input hands
 the robot: its beats (the default: a song's beat, not its every note) or its onsets; a MIDI
 file's default is its notes.  ``--list-inputs`` lists the audio and MIDI devices.
 """

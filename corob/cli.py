@@ -270,7 +270,8 @@ def _cmd_tempo_map(args) -> int:
     mode = {"preset": "preset", "off": None,
             "on": p.adaptive or AdaptiveTimeScale(base_period_s=p.t0_s)}[args.adaptive]
     tempos = tempo.ratio_tempos(p.t0_s, lo, hi, n) + tempo.bpm_tempos(blo, bhi, bstep)
-    tm = tempo.preset_tempo_map(p, tempos=tempos, seed=args.seed, repeats=args.repeats, adaptive=mode)
+    tm = tempo.preset_tempo_map(p, tempos=tempos, seed=args.seed, repeats=args.repeats, adaptive=mode,
+                                person=args.person)
     if args.plot:
         tempo.plot_tempo_map(tm, args.plot)
     if args.json:
@@ -282,13 +283,21 @@ def _cmd_tempo_map(args) -> int:
     for pt in tm.points:
         lab = f"{pt.value:6.3f} x T0" if pt.range == "ratio" else f"{pt.value:7.1f} BPM"
         lb = "-" if pt.lock_beats is None else f"{pt.lock_beats:.1f}"
+        person = ""
+        if pt.person_locked is not None:
+            pb = "" if pt.person_lock_beats is None else f" ({pt.person_lock_beats:.1f} beats)"
+            person = (f"   person: {'yes' if pt.person_locked else 'no'}{pb}, deaf: "
+                      f"{'yes' if pt.person_deaf_locked else 'no'}")
         print(f"  {lab:>11} {pt.period_s:8.3f} {'yes' if pt.locked else 'no':>6} {pt.nm:>5} {pt.q:6.3f} "
-              f"{pt.swing_ratio:6.2f} {pt.height:5.2f} {lb:>13}")
+              f"{pt.swing_ratio:6.2f} {pt.height:5.2f} {lb:>13}{person}")
     for rng, what in (("ratio", f"{n} ratios {lo:g}-{hi:g} x T0"), ("bpm", f"{blo:g}-{bhi:g} BPM")):
         cov, mlb = tm.coverage(rng), tm.median_lock_beats(rng)
         if cov is not None:
             print(f"coverage {what}: {cov:.0%} locked, median lock "
                   f"{'-' if mlb is None else f'{mlb:.1f}'} beats")
+    if tm.person_coverage() is not None:
+        print(f"a person's beat ({tempo.PERSON_WHAT}): {tm.person_coverage():.0%} of the BPM tempos locked; "
+              f"the same robot deaf: {tm.person_coverage(deaf=True):.0%}")
     if args.plot:
         print(f"wrote {args.plot}")
     return 0
@@ -479,6 +488,14 @@ def _cmd_presets(args) -> int:
                   + (f", mean Q {p.filter_scores['mean_Q']:.3f}" if p.filter_scores else "")
                   + (f", coverage {cov[0]:.0%} / {cov[1]:.0%}" if p.tempo else ""), flush=True)
         return _report_default(None)
+    if args.record_person:
+        names = presets.available() if args.record_person == "all" else args.record_person.split(",")
+        names = [n for n in names if presets.load(n).tempo]  # every name checked before the work
+        for n in names:
+            cov = presets.load(champions.record_person(n).stem).tempo["coverage"]
+            print(f"{n}: a person's beat locked at {cov['person']:.0%} of 60-200 BPM "
+                  f"(the same robot deaf: {cov['person_deaf']:.0%})", flush=True)
+        return 0
     if args.record_tempo:
         names = presets.available() if args.record_tempo == "all" else args.record_tempo.split(",")
         for n in names:
@@ -614,6 +631,9 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
     tm.add_argument("--seed", type=int, default=111)
     tm.add_argument("--adaptive", choices=("preset", "off", "on"), default="preset",
                     help="the adaptive time scale: as the preset plays (default), off (filter alone), on")
+    tm.add_argument("--person", action="store_true",
+                    help="also the person column: each BPM tempo played as a person plays it (5 %% jitter, a tempo "
+                         "wandering by 5 %%), judged by the phase lock, beside the same robot deaf")
     tm.add_argument("--plot", default=None, metavar="FILE.png", help="draw the map to a PNG")
     tm.add_argument("--json", action="store_true")
     tm.set_defaults(func=_cmd_tempo_map)
@@ -697,6 +717,8 @@ def build_parser(extra_commands=()) -> argparse.ArgumentParser:
                          "mean Q) to presets/DEFAULT")
     pr.add_argument("--adaptive", default=None, metavar="NAME",
                     help="make NAME-adaptive: preset NAME played with corob's adaptive time scale, measured")
+    pr.add_argument("--record-person", default=None, metavar="NAMES",
+                    help="add the person column (corob tempo-map --person) to these presets' recorded tempo maps (or all)")
     pr.add_argument("--record-tempo", default=None, metavar="NAMES",
                     help="measure the tempo map of these presets (comma-separated, or all) and record it in their files")
     pr.add_argument("--remeasure", default=None, metavar="NAMES",

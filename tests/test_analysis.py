@@ -465,7 +465,7 @@ def test_steps_at_one_phase_of_every_beat_are_locked_one_to_one_from_the_first_s
     assert lock.locked and lock.nm == "1:1"
     assert lock.since_s == pytest.approx(ev[0])
     assert lock.beats_after(on[0]) == pytest.approx(0.2)
-    assert lock.lost_s == on[0] and lock.after_beats == pytest.approx(0.2)  # never out of step but before
+    assert lock.tempo_from_s == on[0] and lock.after_beats == pytest.approx(0.2)  # one tempo: from its first beat
 
 
 def test_two_steps_a_beat_are_a_two_to_one_lock_and_skipped_beats_do_not_break_it():
@@ -501,8 +501,8 @@ def test_a_tempo_step_is_counted_in_the_new_beats_and_the_slow_half_keeps_its_ow
     lock = A.beat_lock(np.sort(ev), on)
     assert lock.nm == "1:1"
     assert lock.beats_after(fast[0]) == pytest.approx(3.25, abs=0.5)
-    # Out of step from the end of the slow lock: a few beats, not the whole run's.
-    assert lock.lost_s < fast[0] and lock.after_beats <= 5
+    # "Locked after K beats" counts the new tempo's beats, not the whole run's.
+    assert slow[-1] <= lock.tempo_from_s <= fast[1] and lock.after_beats <= 5
 
 
 def test_no_beats_no_lock():

@@ -146,3 +146,34 @@ def test_json_reports_no_lock_for_a_robot_that_has_heard_nothing(tmp_path):
     p, _ = _play(["--duration", "4", "--input", "metronome:100", "--stim-window", "30:40", "--json"], tmp_path)
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out["locked_since_s"] is None and out["onsets"] == 0 and out["lock_nm"] == ""
+
+
+def _rubato_midi(path, bpm=110.0, beats=44, depth=0.08, phrase=8, noise=0.02, seed=3):
+    """A performance MIDI, not quantised: quarter notes whose tempo swells and relaxes by 8 % over
+    each 8-beat phrase, each note off its place by 2 % of a beat, as a player's are."""
+    import mido
+
+    rng = np.random.default_rng(seed)
+    k = np.arange(beats)
+    period = 60 / bpm * (1 + depth * np.sin(2 * np.pi * k / phrase))
+    t = np.concatenate([[0.5], 0.5 + np.cumsum(period[:-1])]) + noise * 60 / bpm * rng.standard_normal(beats)
+    mid = mido.MidiFile(ticks_per_beat=480)  # at the file's 120 bpm, 960 ticks a second: the times as played
+    track = mido.MidiTrack()
+    mid.tracks.append(track)
+    events = sorted([(x, 90, 60 + i % 8) for i, x in enumerate(t)] + [(x + 0.15, 0, 60 + i % 8) for i, x in enumerate(t)])
+    last = 0
+    for x, velocity, note in events:
+        tick = int(round(x * 960))
+        track.append(mido.Message("note_on", note=note, velocity=velocity, time=tick - last))
+        last = tick
+    mid.save(str(path))
+    return t
+
+
+def test_a_played_midi_with_rubato_is_followed_through_its_ritardandos(tmp_path):
+    pytest.importorskip("mido")
+    t = _rubato_midi(tmp_path / "rubato.mid")
+    p, _ = _play(["--duration", "22", "--input", str(tmp_path / "rubato.mid"), "--json"], tmp_path)
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert out["first_beat_s"] == pytest.approx(t[0], abs=0.01)
+    assert out["locked_since_s"] is not None and out["lock_beats_from_first"] <= 8, out

@@ -345,6 +345,15 @@ def test_a_presets_recorded_tempo_map_never_drifts(name, bodies):
         # Q exactly; H to the last bits (a mean over the run, whose summation order is not part of the model).
         assert tm.points[0].q == t["Q_runs"][0], (name, t["value"])
         assert tm.points[0].height == pytest.approx(t["H_runs"][0], abs=1e-9), (name, t["value"])
+    # The person column, where recorded: one tempo's verdict, beats and control, as recorded.
+    person = [t for t in pts if "person_locked" in t]
+    if person:
+        t = next((t for t in person if t["person_locked"]), person[0])
+        tm = tempo.preset_tempo_map(p, tempos=[tempo.Tempo(t["range"], t["value"], t["period_steps"])],
+                                    repeats=int(rec["repeats"]), body=bodies[p.body], person=True)
+        pt = tm.points[0]
+        assert (pt.person_locked, pt.person_deaf_locked) == (t["person_locked"], t["person_deaf_locked"]), name
+        assert pt.person_lock_beats == t["person_lock_beats"], (name, t["value"])
 
 
 #: Beats to lock (the median over a range's locked tempos) across machines: docs/model.md §13 measured
@@ -358,7 +367,7 @@ def _tempo_map_holds_across_machines(p, body):
     from corob.sim import tempo
 
     rec = p.tempo
-    tm = tempo.preset_tempo_map(p, repeats=int(rec["repeats"]), body=body)
+    tm = tempo.preset_tempo_map(p, repeats=int(rec["repeats"]), body=body, person="person" in rec["coverage"])
     where = "; ".join(fingerprint.differences(rec.get("measured_on") or p.provenance.get("measured_on"), HERE))
     for rng in ("ratio", "bpm"):
         n = sum(1 for t in rec["tempos"] if t["range"] == rng)
@@ -366,3 +375,6 @@ def _tempo_map_holds_across_machines(p, body):
         lb_rec, lb_here = rec["median_lock_beats"][rng], tm.median_lock_beats(rng)
         if lb_rec is not None and lb_here is not None:
             assert abs(lb_here - lb_rec) <= LOCK_BEATS_ATOL, (p.name, rng, lb_here, lb_rec, where)
+    if "person" in rec["coverage"]:
+        n = sum(1 for t in rec["tempos"] if t["range"] == "bpm")
+        assert abs(tm.person_coverage() - rec["coverage"]["person"]) <= 1 / n + 1e-9, (p.name, "person", where)

@@ -90,3 +90,18 @@ def test_the_command_prints_the_map_and_draws_it(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "app.cli", "tempo-map", "--preset", "cpg-normal-seeded-m4",
                           "--bpm", "fast"], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--bpm must be LOW:HIGH:STEP" in bad.stderr
+
+
+def test_the_person_column_plays_each_tempo_as_a_person_does_beside_the_same_robot_deaf():
+    from corob import presets
+
+    p = presets.load(presets.default_name())
+    tm = tempo.preset_tempo_map(p, tempos=tempo.bpm_tempos(110, 120, 10), repeats=1, person=True)
+    for pt in tm.points:
+        assert pt.person_locked and pt.person_lock_beats is not None and pt.person_lock_beats < 8
+        assert pt.person_deaf_locked is False  # deaf, it does not hold a person's wandering beat
+    assert tm.person_coverage() == 1.0 and tm.person_coverage(deaf=True) == 0.0
+    rec = tempo.coverage_record(tm)
+    assert rec["coverage"]["person"] == 1.0 and all("person_locked" in t for t in rec["tempos"])
+    plain = tempo.preset_tempo_map(p, tempos=tempo.bpm_tempos(110, 110, 10), repeats=1)
+    assert plain.points[0].person_locked is None and "person" not in tempo.coverage_record(plain)["coverage"]

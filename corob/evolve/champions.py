@@ -76,6 +76,30 @@ def record_tempo(name: str, *, repeats: int = 3) -> Path:
     return p.path
 
 
+def record_person(name: str) -> Path:
+    """Measure preset ``name``'s person column (:mod:`corob.sim.tempo`: its BPM tempos played as a person
+    plays them, beside the same robot deaf) and add it to its recorded tempo map, the rest kept as written."""
+    from corob.sim import tempo
+
+    p = load(name)
+    if not p.tempo:
+        raise PresetError(f"preset {name} has no recorded tempo map to add the person column to "
+                          f"(corob presets --record-tempo {name})")
+    rec = p.tempo
+    bpm = [tempo.Tempo(t["range"], t["value"], t["period_steps"]) for t in rec["tempos"] if t["range"] == "bpm"]
+    tm = tempo.preset_tempo_map(p, tempos=bpm, seed=int(rec["seed"]), repeats=int(rec["repeats"]), person=True)
+    got = {pt.value: pt for pt in tm.points}
+    doc = json.loads(p.path.read_text(encoding="utf-8"))
+    for t in doc["tempo"]["tempos"]:
+        if t["range"] == "bpm":
+            pt = got[t["value"]]
+            t.update(person_locked=pt.person_locked, person_lock_beats=pt.person_lock_beats,
+                     person_deaf_locked=pt.person_deaf_locked)
+    doc["tempo"]["coverage"].update(person=tm.person_coverage(), person_deaf=tm.person_coverage(deaf=True))
+    p.path.write_text(json.dumps(doc, indent=1, ensure_ascii=False) + "\n")  # as written: "§" stays "§"
+    return p.path
+
+
 def remeasure(name: str) -> Path:
     """Measure preset ``name`` again as it was measured and rewrite its figures in its file.
 
@@ -98,7 +122,8 @@ def remeasure(name: str) -> Path:
     doc["provenance"] = {**doc.get("provenance", {}), "measured_on": fingerprint.current()}
     if p.tempo:
         q = replace(p, t0_s=m["t0_s"], filter_scores=m["filter_scores"])
-        doc["tempo"] = tempo.coverage_record(tempo.preset_tempo_map(q, repeats=int(p.tempo.get("repeats", 3))))
+        doc["tempo"] = tempo.coverage_record(tempo.preset_tempo_map(q, repeats=int(p.tempo.get("repeats", 3)),
+                                                                    person="person" in p.tempo["coverage"]))
     p.path.write_text(json.dumps(doc, indent=1, ensure_ascii=False) + "\n")  # as written: "§" stays "§"
     return p.path
 

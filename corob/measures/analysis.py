@@ -567,9 +567,8 @@ class BeatLock:
 
     ``since_s``: the time of the first gait event of the unbroken lock that lasts until the
     last judged event, None when the gait is not locked there; ``n``:``m`` its lock (n gait
-    cycles per m beats; 0:0 when none); ``lost_s``: the last event of the lock before it (or
-    the first beat when there was none): the robot was out of step from ``lost_s`` to
-    ``since_s``; ``first_beat_s``, ``beat_period_s`` (the median of the last 8 intervals, skipped
+    cycles per m beats; 0:0 when none); ``tempo_from_s``: the first beat of the tempo it locked
+    to (the run's first, or where a tempo step was taken up); ``first_beat_s``, ``beat_period_s`` (the median of the last 8 intervals, skipped
     beats filled in) and ``judged_to_s`` (the last event judged: a gait event's beat phase is known
     once the next beat has come).
     """
@@ -577,12 +576,30 @@ class BeatLock:
     since_s: float | None
     n: int
     m: int
-    lost_s: float | None
+    tempo_from_s: float | None
     first_beat_s: float | None
     beat_period_s: float
     judged_to_s: float | None
     #: the beat times with skipped beats filled in, which count the beats between two times
     grid: np.ndarray = field(default=None, repr=False, compare=False)
+    #: the judged gait events and whether the window ending at each was locked (any n:m)
+    events_s: np.ndarray = field(default=None, repr=False, compare=False)
+    windows_locked: np.ndarray = field(default=None, repr=False, compare=False)
+
+    @property
+    def first_locked_s(self) -> float | None:
+        """The first gait event whose window was locked (any n:m): by then it had fallen into step."""
+        if self.events_s is None or not self.windows_locked.any():
+            return None
+        return float(self.events_s[np.argmax(self.windows_locked)])
+
+    def locked_share(self, t_from: float, t_to: float = math.inf) -> float:
+        """The share of the judged gait events in [t_from, t_to) whose window was locked: how much of
+        that time the robot was in step, breaks and all (0 when none was judged there)."""
+        if self.events_s is None or not self.events_s.size:
+            return 0.0
+        m = (self.events_s >= t_from) & (self.events_s < t_to)
+        return float(self.windows_locked[m].mean()) if m.any() else 0.0
 
     @property
     def locked(self) -> bool:
@@ -592,29 +609,34 @@ class BeatLock:
     def nm(self) -> str:
         return f"{self.n}:{self.m}" if self.n else ""
 
-    def beats_after(self, t_s: float) -> float | None:
-        """Beats from ``t_s`` (the first beat, a tempo change) until the lock began, counted on the
-        beats themselves (a tempo step changes what a beat is); None when not locked."""
-        if self.since_s is None or self.grid is None or self.grid.size < 2:
-            return None
-        idx = np.arange(self.grid.size, dtype=float)
+    def beats_between(self, t_from: float, t_to: float) -> float | None:
+        """Beats from ``t_from`` to ``t_to`` (>= 0), counted on the beats themselves (a tempo step changes
+        what a beat is; beyond the beats, the nearest interval's tempo carries on); None without beats."""
         g = self.grid
-        # Beyond the beats, the nearest interval's tempo carries on.
+        if g is None or g.size < 2:
+            return None
+        idx = np.arange(g.size, dtype=float)
+
         def phase(t):
             if t <= g[0]:
                 return (t - g[0]) / (g[1] - g[0])
             if t >= g[-1]:
                 return idx[-1] + (t - g[-1]) / (g[-1] - g[-2])
             return float(np.interp(t, g, idx))
-        return max(0.0, phase(self.since_s) - phase(t_s))
+
+        return max(0.0, phase(t_to) - phase(t_from))
+
+    def beats_after(self, t_s: float) -> float | None:
+        """Beats from ``t_s`` (the first beat, a tempo change) until the lock began; None when not locked."""
+        return None if self.since_s is None else self.beats_between(t_s, self.since_s)
 
     @property
     def after_beats(self) -> float | None:
-        """Beats out of step before this lock: from ``lost_s`` to ``since_s`` (what the window shows)."""
-        return None if self.lost_s is None else self.beats_after(self.lost_s)
+        """Beats of this tempo before the lock: from ``tempo_from_s`` to ``since_s`` (what the window shows)."""
+        return None if self.tempo_from_s is None else self.beats_after(self.tempo_from_s)
 
 
-_NO_LOCK = dict(since_s=None, n=0, m=0, lost_s=None, judged_to_s=None)
+_NO_LOCK = dict(since_s=None, n=0, m=0, tempo_from_s=None, judged_to_s=None)
 
 
 def _fill_gaps_local(onsets: np.ndarray, neighbours: int = 4) -> np.ndarray:
@@ -698,8 +720,9 @@ def beat_lock(event_times_s, onset_times_s, *, window_beats: float = LOCK_WINDOW
         index = abs(np.mean(np.exp(2j * np.pi * n * phase[i:j + 1])))
         locked[j] = index >= min_index
     last = ev.size - 1
+    base.update(events_s=ev[2:], windows_locked=locked[2:])
     if not locked[last]:
-        return BeatLock(**base, since_s=None, n=0, m=0, lost_s=None, judged_to_s=float(ev[last]))
+        return BeatLock(**base, since_s=None, n=0, m=0, tempo_from_s=None, judged_to_s=float(ev[last]))
     n, m = nms[last]
     rel = n * phase - m * k
     # Where the relative phase stands, a window at a time: a skipped beat every 4 or a person's
@@ -715,13 +738,13 @@ def beat_lock(event_times_s, onset_times_s, *, window_beats: float = LOCK_WINDOW
     first = j
     while first - 1 >= start[j] and abs(rel[first - 1] - centre) <= 2 * band_cycles:
         first -= 1
-    # Out of step from the end of the lock before (the last locked window before the last
-    # unlocked one) until now; never locked before: from the first beat.
-    judged = np.arange(ev.size) >= 2
-    out = np.flatnonzero(judged[:j] & ~locked[:j])
-    earlier = np.flatnonzero(locked[:out[-1]]) if out.size else np.zeros(0, dtype=np.int64)
-    lost = float(ev[earlier[-1]]) if earlier.size else float(on[0])
-    return BeatLock(**base, since_s=float(ev[first]), n=n, m=m, lost_s=min(lost, float(ev[first])),
+    # "Locked after K beats" counts the beats of this tempo: from its first beat (the run's, or the
+    # one at which a tempo step was taken up, the adapter's own rule) to the lock.
+    from corob.model.adaptive import tempo_starts
+
+    starts = on[tempo_starts(on)]
+    lost = float(starts[starts <= ev[first]][-1]) if (starts <= ev[first]).any() else float(on[0])
+    return BeatLock(**base, since_s=float(ev[first]), n=n, m=m, tempo_from_s=lost,
                     judged_to_s=float(ev[last]))
 
 

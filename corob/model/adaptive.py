@@ -36,7 +36,7 @@ import numpy as np
 from corob import units
 from corob.errors import UserError
 
-__all__ = ["AdaptiveTimeScale", "TimeScaleAdapter", "lock_period_s"]
+__all__ = ["AdaptiveTimeScale", "TimeScaleAdapter", "lock_period_s", "tempo_starts"]
 
 
 @dataclass(frozen=True)
@@ -166,6 +166,24 @@ _STEP_MIN = 0.08
 _STEP_SIGMAS = 3.0
 #: ... that agree with each other to this share.
 _STEP_AGREE = 0.1
+
+
+def tempo_starts(onset_times_s) -> list[int]:
+    """The indices of the onsets at which a tempo began: the first, and each onset where the
+    adapter's rule (:meth:`TimeScaleAdapter._beat_period`) took up a new tempo (its second
+    interval at that tempo), replayed over the onsets as the adapter hears them."""
+    on = np.asarray(onset_times_s, dtype=float).ravel()
+    starts = [0] if on.size else []
+    iv: list[float] = []
+    period = None
+    for i in range(1, on.size):
+        iv.append(float(on[i] - on[i - 1]))
+        del iv[:-_INTERVALS]
+        before = len(iv)
+        period = TimeScaleAdapter._beat_period(iv, period)
+        if period is not None and len(iv) == 2 and before > 2:
+            starts.append(i - 2)  # the new tempo's first interval began two onsets back
+    return starts
 
 
 class TimeScaleAdapter:

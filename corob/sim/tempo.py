@@ -20,6 +20,15 @@ Per tempo, over the repeats (medians):
 
 Two ranges: ratios of the natural period T0 (0.5-2.0, 19 log-spaced) and beats per minute
 (60-200 in steps of 10, 15 tempos: what people play).  Coverage is the share locked.
+
+The **person** column (``person=True``, the BPM tempos): the same runs with a person's beat
+instead of the machine's, ``metronome:BPM:jitter0.05,wander0.05`` (:data:`corob.model.metronome.PERSON`:
+every beat moved by 5 % of the period, the tempo wandering by 5 %, no beat skipped), seeded as the
+jitter of run i.  A person's beat has no one period for Q to compare with, so the verdict is the
+phase lock's (:func:`corob.measures.analysis.beat_lock`, docs/model.md §14): upright, keeping half its
+free swing, locked at the end and in step for 90 % of the second half's steps (a person's beat slips
+now and then; a robot back in step within beats is locked to it); beats to lock are from the first
+beat to the last lock's ``since_s``.
 """
 
 from __future__ import annotations
@@ -36,13 +45,18 @@ from corob.measures import analysis
 from corob.measures.analysis import MIN_SWING_RATIO
 from corob.seeds import run_seeds
 
-__all__ = ["Tempo", "TempoPoint", "TempoMap", "ratio_tempos", "bpm_tempos", "parse_ratio_range",
+__all__ = ["Tempo", "TempoPoint", "TempoMap", "person_run", "ratio_tempos", "bpm_tempos", "parse_ratio_range",
            "parse_bpm_range", "GaitLock", "gait_lock", "tempo_map", "preset_tempo_map", "plot_tempo_map", "MIN_Q",
+           "PERSON_MIN_SHARE", "PERSON_WHAT",
            "RATIO_RANGE", "BPM_RANGE", "coverage_record", "AfterTheBeats",
            "after_the_beats"]
 
 #: "Locked": Q at least this (the gait's period within ~1 % of a multiple of half the beat period).
 MIN_Q = 0.9
+#: The person column's beat, in words.
+PERSON_WHAT = "5 % jitter, the tempo wandering by 5 %"
+#: The person column's "locked": in step for at least this share of the second half's steps, and at the end.
+PERSON_MIN_SHARE = 0.9
 #: The default ranges: (lowest, highest, number) log-spaced ratios of T0; (lowest, highest, step) BPM.
 RATIO_RANGE = (0.5, 2.0, 19)
 BPM_RANGE = (60.0, 200.0, 10.0)
@@ -213,6 +227,9 @@ class TempoPoint:
     height_runs: tuple = ()
     lock_beats_runs: tuple = ()
     time_scale: float | None = None  #: the adaptive mode's c at the end (median), None without it
+    person_locked: bool | None = None  #: locked to a person's beat (most runs), None when not measured
+    person_lock_beats: float | None = None  #: median over those runs of beats from the first beat to the first lock
+    person_deaf_locked: bool | None = None  #: the control: the same robot deaf, judged on the same beats
 
     @property
     def nm(self) -> str:
@@ -246,6 +263,12 @@ class TempoMap:
         v = [p.lock_beats for p in pts if p.locked and p.lock_beats is not None]
         return float(np.median(v)) if v else None
 
+    def person_coverage(self, deaf: bool = False) -> float | None:
+        """Share of the BPM tempos locked to a person's beat (``deaf``: by the deaf control); None when
+        the column was not measured."""
+        pts = [p for p in self.range_points("bpm") if p.person_locked is not None]
+        return float(np.mean([p.person_deaf_locked if deaf else p.person_locked for p in pts])) if pts else None
+
     def mean_q(self) -> float:
         return float(np.mean([p.q for p in self.points])) if self.points else 0.0
 
@@ -262,7 +285,9 @@ class TempoMap:
                                   ratio=units.steps_to_s(t["period_steps"]) / preset.t0_s, locked=t["locked"], n=n,
                                   m=m, q=t["Q"], swing_ratio=t["swing_ratio"], height=t["H"], t_out_s=0.0,
                                   lock_beats=t["lock_beats"], q_runs=tuple(t["Q_runs"]),
-                                  height_runs=tuple(t.get("H_runs", ()))))
+                                  height_runs=tuple(t.get("H_runs", ())), person_locked=t.get("person_locked"),
+                                  person_lock_beats=t.get("person_lock_beats"),
+                                  person_deaf_locked=t.get("person_deaf_locked")))
         return cls(name=preset.name, body=preset.body, t0_s=preset.t0_s, free_swing=0.0, seed=rec["seed"],
                    repeats=rec["repeats"], adaptive=rec["adaptive"], points=tuple(pts))
 
@@ -270,6 +295,8 @@ class TempoMap:
         d = asdict(self)
         d["coverage"] = {r: self.coverage(r) for r in ("ratio", "bpm")}
         d["median_lock_beats"] = {r: self.median_lock_beats(r) for r in ("ratio", "bpm")}
+        d["person_coverage"] = self.person_coverage()
+        d["person_deaf_coverage"] = self.person_coverage(deaf=True)
         return d
 
 
@@ -277,13 +304,41 @@ def _nan_none(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
+def person_run(cpg, filter, body, bpm: float, free_swing: float, *, seed: int, adaptive=None,
+               frames: int = 400, deaf: bool = False) -> tuple[bool, float | None]:
+    """One run of the person column at ``bpm`` (see the module docstring): (locked, beats to the first
+    lock or None).  ``deaf``: the control, the same robot hearing nothing, judged on the same beats."""
+    from corob.model.metronome import PERSON, BeatSchedule, parse_metronome
+    from corob.model.stimulus import onsets_to_train
+    from corob.sim.evaluate import constant_schedule, rollout
+
+    s = run_seeds(seed)
+    duration = frames * units.DECISION_S
+    on = np.asarray(BeatSchedule(parse_metronome(f"metronome:{bpm:g}:{PERSON}"), s.jitter).until(duration))
+    train = onsets_to_train(on, frames * units.STEPS_PER_DECISION)
+    r = rollout(cpg, body, constant_schedule(0.5, 0.0, frames), seed=s.cpg, filter=filter,
+                stimulus=None if deaf else train, filter_seed=s.filter, adaptive=None if deaf else adaptive)
+    if r.unstable is not None or on.size < 3:
+        return False, None
+    h = float(np.mean(r.height_m) / r.height_norm_m)
+    sw = analysis.swing_ratio(analysis.leg_swing(r.u), free_swing)
+    lock = analysis.beat_lock(analysis.event_times(analysis.limb_signal(r.u).real[:, 0]), on)
+    # In step at the end and for most of the second half: a person's beat slips now and then, and
+    # the robot that falls back into step within a few beats is locked to it.
+    ok = (analysis.is_upright(h) and sw >= MIN_SWING_RATIO and lock.locked
+          and lock.locked_share(0.5 * duration) >= PERSON_MIN_SHARE)
+    first = lock.first_locked_s
+    return ok, (lock.beats_between(float(on[0]), first) if ok and first is not None else None)
+
+
 def tempo_map(cpg, filter, body="normal", *, tempos=None, t0_s: float | None = None, seed: int = 111,
-              repeats: int = 3, adaptive=None, name: str = "", frames: int = 400) -> TempoMap:
+              repeats: int = 3, adaptive=None, name: str = "", frames: int = 400, person: bool = False) -> TempoMap:
     """Sweep ``tempos`` (default: both ranges) embodied and score each as the filter evaluation does.
 
     ``t0_s``: the natural period (default: measured, :func:`corob.sim.evaluate.natural_gait`);
     ``adaptive``: the play mode's :class:`corob.model.adaptive.AdaptiveTimeScale`, or None.  Run i
-    of every tempo is seeded seed + 3i (CPG), + 1 (filter), + 2 (jitter, none here).
+    of every tempo is seeded seed + 3i (CPG), + 1 (filter), + 2 (jitter, none here; the person's).
+    ``person``: also the person column at the BPM tempos (module docstring).
     """
     from corob.sim.body import Body
     from corob.sim.evaluate import natural_gait, sigma0, stimulated_run
@@ -320,19 +375,30 @@ def tempo_map(cpg, filter, body="normal", *, tempos=None, t0_s: float | None = N
         n, m = max(set(nms), key=nms.count) if nms else (0, 0)
         lb = [x[5] for x in runs if x[2] and math.isfinite(x[5])]
         scales = [x[6] for x in runs if x[6] is not None]
+        p_locked = p_beats = p_deaf = None
+        if person and tp.range == "bpm":
+            pr = [person_run(cpg, filter, b, tp.value, free, seed=run_seeds(seed, i).cpg, adaptive=adaptive,
+                             frames=frames) for i in range(repeats)]
+            p_locked = sum(ok for ok, _ in pr) > repeats / 2
+            pb = [x for ok, x in pr if ok and x is not None]
+            p_beats = float(np.median(pb)) if p_locked and pb else None
+            deaf = [person_run(cpg, filter, b, tp.value, free, seed=run_seeds(seed, i).cpg, frames=frames,
+                               deaf=True)[0] for i in range(repeats)]
+            p_deaf = sum(deaf) > repeats / 2
         points.append(TempoPoint(
             range=tp.range, value=tp.value, period_s=tp.period_s, ratio=ratio, locked=locked, n=n, m=m, q=q,
             swing_ratio=sw, height=h, t_out_s=med([x[0].t_out_s for x in runs]),
             lock_beats=float(np.median(lb)) if locked and lb else None,
             q_runs=tuple(x[0].q for x in runs), height_runs=tuple(x[0].height for x in runs),
             lock_beats_runs=tuple(_nan_none(x[5]) for x in runs),
-            time_scale=med(scales) if scales else None))
+            time_scale=med(scales) if scales else None, person_locked=p_locked, person_lock_beats=p_beats,
+            person_deaf_locked=p_deaf))
     return TempoMap(name=name, body=b.morphology.name, t0_s=t0, free_swing=free, seed=seed, repeats=repeats,
                     adaptive=None if adaptive is None else adaptive.to_json(), points=tuple(points))
 
 
 def preset_tempo_map(preset, *, tempos=None, seed: int | None = None, repeats: int = 3, adaptive="preset",
-                     body=None) -> TempoMap:
+                     body=None, person: bool = False) -> TempoMap:
     """:func:`tempo_map` of a preset, played as the preset says (its filter and any adaptive mode).
 
     ``adaptive="preset"`` uses the preset's play mode; None forces the fixed CPG (the filter
@@ -342,13 +408,15 @@ def preset_tempo_map(preset, *, tempos=None, seed: int | None = None, repeats: i
         adaptive = preset.adaptive
     seed = preset.provenance.get("seed", 111) if seed is None else seed
     return tempo_map(preset.cpg, preset.filter, body or preset.body, tempos=tempos, t0_s=preset.t0_s, seed=seed,
-                     repeats=repeats, adaptive=adaptive, name=preset.name)
+                     repeats=repeats, adaptive=adaptive, name=preset.name, person=person)
 
 
 def coverage_record(tmap: TempoMap) -> dict:
     """What a preset records of its tempo map: coverage, median beats to lock, and each tempo's verdict."""
     return {
-        "coverage": {r: tmap.coverage(r) for r in ("ratio", "bpm")},
+        "coverage": {r: tmap.coverage(r) for r in ("ratio", "bpm")}
+        | ({"person": tmap.person_coverage(), "person_deaf": tmap.person_coverage(deaf=True)}
+           if tmap.person_coverage() is not None else {}),
         "median_lock_beats": {r: tmap.median_lock_beats(r) for r in ("ratio", "bpm")},
         "mean_Q": tmap.mean_q(), "seed": tmap.seed, "repeats": tmap.repeats,
         "ranges": {"ratio": list(RATIO_RANGE), "bpm": list(BPM_RANGE)},
@@ -358,6 +426,8 @@ def coverage_record(tmap: TempoMap) -> dict:
         "tempos": [{"range": p.range, "value": p.value, "period_steps": units.period_steps(p.period_s),
                     "locked": p.locked, "nm": p.nm, "Q": p.q, "H": p.height, "swing_ratio": p.swing_ratio,
                     "lock_beats": p.lock_beats, "Q_runs": list(p.q_runs), "H_runs": list(p.height_runs)}
+                   | ({"person_locked": p.person_locked, "person_lock_beats": p.person_lock_beats,
+                       "person_deaf_locked": p.person_deaf_locked} if p.person_locked is not None else {})
                    for p in tmap.points],
     }
 
