@@ -15,7 +15,8 @@ Entity paths (timeline ``sim_time``, seconds of session time; ``frame``, the dec
 Multi-series entities are one ``Scalars`` batch a row: a frame is a handful of log calls, not
 dozens, which keeps logging inside the real-time budget.
 * ``sync/wavelet``, ``sync/plv``, ``sync/nm_index``, ``sync/gait_period_s``,
-  ``sync/stim_period_s``: the scores, each time they are computed; ``sync/nm`` text.
+  ``sync/stim_period_s``, ``sync/locked`` (1 while locked to the beats): the scores, each time they
+  are computed; ``sync/nm`` text, and ``sync/lock`` ("locked 1:1 after 3 beats") when it changes.
 * ``status/compute_ms``, ``status/behind_ms`` per decision; ``log`` a text log of events.
 
 Pinned rerun-sdk (``pyproject.toml``): .rrd files open only in neighbouring viewer versions.
@@ -29,11 +30,13 @@ from corob import units
 from corob.errors import SetupError, UserError
 from corob.sim.body import LIMBS
 
+from .session import lock_text
+
 __all__ = ["RerunLogger", "ENTITY_PATHS", "blueprint", "check_rrd", "DuetLogger", "duet_blueprint", "DUET_ROBOT_PATHS", "DUET_PATHS"]
 
 _JOINTS = [f"{limb}_{j}" for j in ("HAA", "HFE", "KFE") for limb in LIMBS]  # rows hip, leg, knee
 _NEURONS = [f"{limb}_{n}" for limb in LIMBS for n in ("A", "B", "IN")]
-_SYNC = ("wavelet", "plv", "nm_index", "gait_period_s", "stim_period_s")
+_SYNC = ("wavelet", "plv", "nm_index", "gait_period_s", "stim_period_s", "locked")
 
 #: Every time-series entity path the logger writes, with its number of series (the tests read them back).
 ENTITY_PATHS = {
@@ -88,6 +91,7 @@ class RerunLogger:
     def __init__(self, body, *, rrd=None, spawn: bool = False, name: str = "corob", recording_id: str | None = None):
         rr = _rr()
         self.rr = rr
+        self._lock_said = None  # the lock in words, last logged
         self.rec = rr.RecordingStream("corob", recording_id=recording_id)
         if rrd is None and not spawn:
             raise ValueError("RerunLogger needs rrd=PATH or spawn=True")
@@ -189,6 +193,10 @@ class RerunLogger:
                 rec.log(f"sync/{k}", rr.Scalars(float(v)))
             if scores.get("nm"):
                 rec.log("sync/nm", rr.TextLog(f"n:m {scores['nm']} (index {scores['nm_index']:.2f})"))
+            lock = lock_text(scores)
+            if lock != self._lock_said:  # the lock in words, each time it changes
+                rec.log("sync/lock", rr.TextLog(lock))
+                self._lock_said = lock
         # Per CPG step: columns, one call per entity for a batch of decisions (see columns_every).
         times_td, rows = [], np.zeros((0, 4))
         if rec_.touchdowns:

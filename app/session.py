@@ -21,7 +21,7 @@ from corob.sim.robot import Robot
 
 from .loop import Controls, DecisionLoop
 
-__all__ = ["SyncTracker", "Session", "FrameRecord"]
+__all__ = ["SyncTracker", "Session", "FrameRecord", "lock_text"]
 
 
 class SyncTracker:
@@ -116,11 +116,12 @@ class SyncTracker:
         u = self.window()
         n = len(u)
         out = {"gait_period_s": 0.0, "sync": 0.0, "plv": 0.0, "nm": "", "nm_index": 0.0, "stim_period_s": 0.0,
-               "locked_since_s": None, "lock_nm": "", "lock_after_beats": None}
+               "locked_since_s": None, "lock_nm": "", "lock_after_beats": None, "locked": 0.0}
         if n < units.s_to_steps(2.0):  # too little gait to measure yet
             return out
         lock = self.lock()
-        out.update(locked_since_s=lock.since_s, lock_nm=lock.nm, lock_after_beats=lock.after_beats)
+        out.update(locked_since_s=lock.since_s, lock_nm=lock.nm, lock_after_beats=lock.after_beats,
+                   locked=1.0 if lock.locked else 0.0)
         t0 = self.t_end - units.steps_to_s(n)
         out["gait_period_s"] = units.steps_to_s(analysis.period_steps(u))
         tin = self.stimulus_period_s(period_hint_s)
@@ -134,6 +135,15 @@ class SyncTracker:
                 out["nm"] = f"{nm.n}:{nm.m}" if nm.n else ""
                 out["nm_index"] = float(nm.index)
         return out
+
+
+def lock_text(scores: dict) -> str:
+    """The lock in words: "locked 1:1 after 3 beats" (out of step for 3 beats first), or "not locked"."""
+    if scores.get("locked_since_s") is None:
+        return "not locked"
+    k = scores.get("lock_after_beats")
+    after = f" after {k:.0f} beat{'' if round(k) == 1 else 's'}" if k is not None else ""
+    return f"locked {scores.get('lock_nm', '')}{after}"
 
 
 @dataclass

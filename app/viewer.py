@@ -34,6 +34,8 @@ from corob.errors import SetupError
 # The lamp, the flashes and their colours are drawn as the videos draw them (one home: corob.media.video).
 from corob.media.video import BEAT_LIT_S, FLASH_S, LEG_RGBA, add_flash, add_lamp
 
+from .session import lock_text
+
 __all__ = ["KEYS", "HELP", "Viewer", "display_available", "BEAT_LIT_S", "FLASH_S", "LEG_RGBA"]
 
 #: GLFW key codes the viewer understands, and what they do.
@@ -66,15 +68,6 @@ class _History:
         """The frame whose decision covers ``t_s``, or the latest earlier one, or None."""
         i = bisect.bisect_right(list(self.starts), t_s) - 1
         return self.frames[i] if i >= 0 else None
-
-
-def lock_text(scores: dict) -> str:
-    """The lock in words: "locked 1:1 after 3 beats" (out of step for 3 beats first), or "not locked"."""
-    if scores.get("locked_since_s") is None:
-        return "not locked"
-    k = scores.get("lock_after_beats")
-    after = f" after {k:.0f} beat{'' if round(k) == 1 else 's'}" if k is not None else ""
-    return f"locked {scores.get('lock_nm', '')}{after}"
 
 
 class Viewer:

@@ -110,7 +110,7 @@ def test_sync_tracker_window_keeps_the_latest_steps_in_order():
 
 
 def test_the_window_says_in_words_whether_and_how_soon_the_robot_fell_into_step():
-    from app.viewer import lock_text
+    from app.session import lock_text
 
     assert lock_text({"locked_since_s": None}) == "not locked"
     assert lock_text({"locked_since_s": 3.2, "lock_nm": "1:1", "lock_after_beats": 0.96}) == "locked 1:1 after 1 beat"
