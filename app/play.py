@@ -150,6 +150,12 @@ def make_source(text: str, t0_s: float | None, seed: int, *, headless: bool, eve
         raise PlayError(str(e)) from None
 
 
+def _is_live(text: str) -> bool:
+    """Whether ``--input`` is played live (keys, a microphone, a MIDI port): the forms make_source reads
+    so, not a file whose name begins with "mic"."""
+    return text in ("keyboard", "mic", "midi") or text.startswith(("mic:", "midi:"))
+
+
 def _is_midi_file(text: str) -> bool:
     return text.lower().endswith((".mid", ".midi"))
 
@@ -302,7 +308,7 @@ def run(args) -> int:
     except ValueError as e:
         raise PlayError(str(e)) from None
     robot = Robot(cpg, body, filt, adaptive=adaptive)
-    if headless and not args.realtime and (args.input in ("keyboard", "midi") or args.input.startswith(("mic", "midi:"))):
+    if headless and not args.realtime and _is_live(args.input):
         raise PlayError(f"--input {args.input} needs real time: a window, or --headless --realtime")
     source = make_source(args.input, t0, args.seed, headless=headless, events=args.events)
     if args.stim_window:
@@ -325,7 +331,8 @@ def run(args) -> int:
                       duration_s=duration, controls=controls, seed=args.seed, sound=speaker,
                       beat_sound=bool(getattr(inner_source(source), "needs_clicks", False)),
                       record_sound=wav is not None)
-    tap = getattr(source, "tap", None)
+    # The key presses go to the taps themselves, whatever window of time is let through.
+    tap = getattr(inner_source(source), "tap", None)
     cycle = {"i": 0}
 
     def next_robot():

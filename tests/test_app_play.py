@@ -6,8 +6,10 @@ The recordings are read back with Rerun's own reader (a local catalog server on 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +20,8 @@ rr = pytest.importorskip("rerun")
 pytest.importorskip("datafusion")
 
 from app.rerun_log import ENTITY_PATHS  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _play(args, tmp_path, name="play.rrd"):
@@ -177,3 +181,18 @@ def test_a_played_midi_with_rubato_is_followed_through_its_ritardandos(tmp_path)
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out["first_beat_s"] == pytest.approx(t[0], abs=0.01)
     assert out["locked_since_s"] is not None and out["lock_beats_from_first"] <= 8, out
+
+
+def test_a_recording_whose_name_begins_with_mic_is_a_file_not_the_microphone(tmp_path):
+    sf = pytest.importorskip("soundfile")
+    sr = 44100
+    x = np.zeros(3 * sr, dtype=np.float32)
+    for t in np.arange(0.2, 2.9, 0.5):
+        i = int(t * sr)
+        x[i:i + 300] = 0.6 * np.exp(-np.arange(300) / 60.0)
+    sf.write(tmp_path / "mic_take.wav", x, sr)
+    p = subprocess.run([sys.executable, "-m", "app.cli", "play", "--headless", "--duration", "2", "--input", "mic_take.wav",
+                        "--events", "onsets", "--rrd", str(tmp_path / "m.rrd"), "--json"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout.strip().splitlines()[-1])["onsets"] >= 3

@@ -86,18 +86,15 @@ def test_corob_play_runs_in_a_window(display, tmp_path):
     assert "2.0 s simulated" in p.stderr and rrd.stat().st_size > 10_000
 
 
-@pytest.mark.skipif(shutil.which("xdotool") is None, reason="needs xdotool (apt install xdotool)")
-def test_a_persons_space_bar_taps_in_the_window_lock_the_default_within_six_beats(display, tmp_path):
-    """Real key presses (XTest, as a keyboard makes them) at 115 bpm with a person's 3 % scatter:
-    the taps keep their timing however slowly the window draws, and the robot locks."""
+def _play_with_space_bar(display, tmp_path, gaps, *extra):
+    """``corob play --input keyboard`` in a window under Xvfb, the space bar pressed for real (XTest) with
+    ``gaps`` (s) after each press; returns the run's ``--json`` object."""
     import json
     import time
 
-    import numpy as np
-
     env = {**os.environ, "DISPLAY": display, "MUJOCO_GL": "glfw"}
     play = subprocess.Popen([sys.executable, "-m", "app.cli", "play", "--input", "keyboard", "--duration", "16",
-                             "--rrd", str(tmp_path / "taps.rrd"), "--sound", "off", "--json"],
+                             "--rrd", str(tmp_path / "taps.rrd"), "--sound", "off", "--json", *extra],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wid = ""
@@ -113,8 +110,6 @@ def test_a_persons_space_bar_taps_in_the_window_lock_the_default_within_six_beat
         geo = dict(line.split("=") for line in subprocess.run(
             ["xdotool", "getwindowgeometry", "--shell", wid], env=env, capture_output=True, text=True).stdout.split())
         subprocess.run(["xdotool", "mousemove", str(int(geo["X"]) + 200), str(int(geo["Y"]) + 200)], env=env, check=True)
-        rng = np.random.default_rng(5)
-        gaps = 60 / 115 * (1 + 0.03 * rng.standard_normal(14))
         cmd = ["xdotool"]
         for g in gaps:  # one process: its sleeps keep the person's timing, not a process start's
             cmd += ["key", "space", "sleep", f"{g:.3f}"]
@@ -124,8 +119,25 @@ def test_a_persons_space_bar_taps_in_the_window_lock_the_default_within_six_beat
         if play.poll() is None:
             play.kill()
     assert play.returncode == 0, err
-    res = json.loads(out.strip().splitlines()[-1])
+    return json.loads(out.strip().splitlines()[-1])
+
+
+needs_xdotool = pytest.mark.skipif(shutil.which("xdotool") is None, reason="needs xdotool (apt install xdotool)")
+
+
+@needs_xdotool
+def test_a_persons_space_bar_taps_in_the_window_lock_the_default_within_six_beats(display, tmp_path):
+    """Real key presses (XTest, as a keyboard makes them) at 115 bpm with a person's 3 % scatter:
+    the taps keep their timing however slowly the window draws, and the robot locks."""
+    import numpy as np
+
+    res = _play_with_space_bar(display, tmp_path, 60 / 115 * (1 + 0.03 * np.random.default_rng(5).standard_normal(14)))
     assert res["onsets"] == 14, res
     assert res["beat_period_s"] == pytest.approx(60 / 115, rel=0.05)  # the taps' own tempo arrived
     assert res["lock_nm"] and res["lock_beats_from_first"] <= 6, res
 
+
+@needs_xdotool
+def test_space_bar_taps_reach_the_robot_inside_a_stimulus_window(display, tmp_path):
+    res = _play_with_space_bar(display, tmp_path, [0.5] * 6, "--stim-window", "0:60")
+    assert res["onsets"] == 6, res
