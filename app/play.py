@@ -260,8 +260,8 @@ def run_summary(session, name: str, source) -> dict:
     """``--json``: the last scores, measured again at the run's end, and since when it has been locked."""
     from corob import units
 
-    scores = session.tracker.scores(session.period_hint_s)
     lock = session.tracker.lock()
+    scores = session.tracker.scores(session.period_hint_s, lock=lock)
     first = lock.first_beat_s
 
     def num(x):

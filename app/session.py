@@ -76,9 +76,10 @@ class SyncTracker:
         span = min(self._n, int(round(units.s_to_steps(self._EVENT_SPAN_S))), self.window_steps)
         if span < units.s_to_steps(1.0):
             return
-        u = self.window()[-span:]
+        # The newest rows of the ring, without turning the whole window round every decision.
+        u = self._ring[np.arange(self._n - span, self._n) % self.window_steps]
         t0 = self.t_end - units.steps_to_s(span)
-        ev = analysis.event_times(analysis.limb_signal(u).real[:, 0], t0_s=t0)
+        ev = analysis.lock_events(u, t0_s=t0)
         last = self.lock_events[-1] if self.lock_events else -np.inf
         for t in ev:
             if t0 + self._EVENT_EDGE_S <= t <= self.t_end - self._EVENT_EDGE_S and t > last + 1.5 * units.STEP_S:
@@ -112,14 +113,15 @@ class SyncTracker:
         d = np.diff(np.asarray(self.onsets))
         return float(np.median(d)) if d.size else None
 
-    def scores(self, period_hint_s: float | None = None) -> dict:
+    def scores(self, period_hint_s: float | None = None, lock: analysis.BeatLock | None = None) -> dict:
+        """The live scores; ``lock``: :meth:`lock`, where the caller has it already."""
         u = self.window()
         n = len(u)
         out = {"gait_period_s": 0.0, "sync": 0.0, "plv": 0.0, "nm": "", "nm_index": 0.0, "stim_period_s": 0.0,
                "locked_since_s": None, "lock_nm": "", "lock_after_beats": None, "locked": 0.0}
         if n < units.s_to_steps(2.0):  # too little gait to measure yet
             return out
-        lock = self.lock()
+        lock = self.lock() if lock is None else lock
         out.update(locked_since_s=lock.since_s, lock_nm=lock.nm, lock_after_beats=lock.after_beats,
                    locked=1.0 if lock.locked else 0.0)
         t0 = self.t_end - units.steps_to_s(n)

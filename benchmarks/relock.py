@@ -39,10 +39,10 @@ if str(ROOT) not in sys.path:
 from app.metronome import Metronome, parse_metronome  # noqa: E402
 from corob import fingerprint, presets, units  # noqa: E402
 from corob.measures import analysis  # noqa: E402
-from corob.model.stimulus import onsets_to_train  # noqa: E402
 from corob.seeds import run_seeds  # noqa: E402
 from corob.sim.body import Body  # noqa: E402
-from corob.sim.evaluate import constant_schedule, evaluate_filter, natural_gait, rollout  # noqa: E402
+from corob.sim import tempo  # noqa: E402
+from corob.sim.evaluate import evaluate_filter, natural_gait  # noqa: E402
 
 
 def adaptive_of(preset, rev: str | None):
@@ -63,11 +63,8 @@ def adaptive_of(preset, rev: str | None):
 
 def lock_of(preset, body, adaptive, onsets, duration_s, seed, deaf=False):
     frames = int(round(duration_s / units.DECISION_S))
-    train = onsets_to_train(onsets, frames * units.STEPS_PER_DECISION)
-    r = rollout(preset.cpg, body, constant_schedule(0.5, 0.0, frames), seed=seed, filter=preset.filter,
-                stimulus=None if deaf else train, adaptive=None if deaf else adaptive)
-    ev = analysis.event_times(analysis.limb_signal(r.u).real[:, 0])
-    return analysis.beat_lock(ev, onsets)
+    return tempo.lock_run(preset.cpg, preset.filter, body, onsets, frames=frames, seed=seed, adaptive=adaptive,
+                          deaf=deaf)[1]
 
 
 def summary(beats) -> str:

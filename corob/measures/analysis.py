@@ -35,6 +35,7 @@ __all__ = [
     "limb_signal",
     "BeatLock",
     "beat_lock",
+    "lock_events",
     "period_steps",
     "period_steps_batch",
     "period_s",
@@ -637,6 +638,12 @@ class BeatLock:
 
 
 _NO_LOCK = dict(since_s=None, n=0, m=0, tempo_from_s=None, judged_to_s=None)
+
+
+def lock_events(u, *, dt_s: float = units.STEP_S, t0_s: float = 0.0) -> np.ndarray:
+    """The gait events :func:`beat_lock` judges: limb 0's (LH), :func:`event_times` of Re z_0.
+    ``u``: shape (steps, 4, 3), sample k at ``t0_s + k * dt_s``."""
+    return event_times(limb_signal(u).real[:, 0], dt_s=dt_s, t0_s=t0_s)
 
 
 def _fill_gaps_local(onsets: np.ndarray, neighbours: int = 4) -> np.ndarray:

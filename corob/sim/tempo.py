@@ -28,7 +28,7 @@ jitter of run i.  A person's beat has no one period for Q to compare with, so th
 phase lock's (:func:`corob.measures.analysis.beat_lock`, docs/model.md §14): upright, keeping half its
 free swing, locked at the end and in step for 90 % of the second half's steps (a person's beat slips
 now and then; a robot back in step within beats is locked to it); beats to lock are from the first
-beat to the last lock's ``since_s``.
+beat to the first locked window.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from corob.measures import analysis
 from corob.measures.analysis import MIN_SWING_RATIO
 from corob.seeds import run_seeds
 
-__all__ = ["Tempo", "TempoPoint", "TempoMap", "person_run", "ratio_tempos", "bpm_tempos", "parse_ratio_range",
+__all__ = ["Tempo", "TempoPoint", "TempoMap", "lock_run", "person_beats", "person_verdict", "person_run", "ratio_tempos", "bpm_tempos", "parse_ratio_range",
            "parse_bpm_range", "GaitLock", "gait_lock", "tempo_map", "preset_tempo_map", "plot_tempo_map", "MIN_Q",
            "PERSON_MIN_SHARE", "PERSON_WHAT",
            "RATIO_RANGE", "BPM_RANGE", "coverage_record", "AfterTheBeats",
@@ -304,31 +304,50 @@ def _nan_none(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
+def lock_run(cpg, filter, body, onsets, *, frames: int, seed: int, adaptive=None, deaf: bool = False):
+    """``(rollout, lock)``: a run at I_DC 0.5 hearing ``onsets`` (s), seeded ``seed`` (the filter seed + 1),
+    and since when it is locked to them (:func:`corob.measures.analysis.beat_lock`).  ``deaf``: the control,
+    the same robot hearing nothing (its run does not depend on the beats), judged on the same beats."""
+    from corob.model.stimulus import onsets_to_train
+    from corob.sim.evaluate import constant_schedule, rollout
+
+    on = np.asarray(onsets, dtype=float)
+    train = None if deaf else onsets_to_train(on, frames * units.STEPS_PER_DECISION)
+    r = rollout(cpg, body, constant_schedule(0.5, 0.0, frames), seed=seed, filter=filter, stimulus=train,
+                adaptive=None if deaf else adaptive)
+    return r, analysis.beat_lock(analysis.lock_events(r.u), on)
+
+
+def person_beats(bpm: float, seed: int, duration_s: float) -> np.ndarray:
+    """A person's beats at ``bpm`` (:data:`corob.model.metronome.PERSON`) in [0, ``duration_s``), seeded."""
+    from corob.model.metronome import PERSON, BeatSchedule, parse_metronome
+
+    return np.asarray(BeatSchedule(parse_metronome(f"metronome:{bpm:g}:{PERSON}"), seed).until(duration_s))
+
+
+def person_verdict(r, lock, onsets, free_swing: float, duration_s: float) -> tuple[bool, float | None]:
+    """The person column's verdict on one run (module docstring): (locked, beats to the first lock or None)."""
+    if r.unstable is not None or len(onsets) < 3:
+        return False, None
+    h = float(np.mean(r.height_m) / r.height_norm_m)
+    sw = analysis.swing_ratio(analysis.leg_swing(r.u), free_swing)
+    # In step at the end and for most of the second half: a person's beat slips now and then, and
+    # the robot that falls back into step within a few beats is locked to it.
+    ok = (analysis.is_upright(h) and sw >= MIN_SWING_RATIO and lock.locked
+          and lock.locked_share(0.5 * duration_s) >= PERSON_MIN_SHARE)
+    first = lock.first_locked_s
+    return ok, (lock.beats_between(float(onsets[0]), first) if ok and first is not None else None)
+
+
 def person_run(cpg, filter, body, bpm: float, free_swing: float, *, seed: int, adaptive=None,
                frames: int = 400, deaf: bool = False) -> tuple[bool, float | None]:
     """One run of the person column at ``bpm`` (see the module docstring): (locked, beats to the first
     lock or None).  ``deaf``: the control, the same robot hearing nothing, judged on the same beats."""
-    from corob.model.metronome import PERSON, BeatSchedule, parse_metronome
-    from corob.model.stimulus import onsets_to_train
-    from corob.sim.evaluate import constant_schedule, rollout
-
     s = run_seeds(seed)
     duration = frames * units.DECISION_S
-    on = np.asarray(BeatSchedule(parse_metronome(f"metronome:{bpm:g}:{PERSON}"), s.jitter).until(duration))
-    train = onsets_to_train(on, frames * units.STEPS_PER_DECISION)
-    r = rollout(cpg, body, constant_schedule(0.5, 0.0, frames), seed=s.cpg, filter=filter,
-                stimulus=None if deaf else train, filter_seed=s.filter, adaptive=None if deaf else adaptive)
-    if r.unstable is not None or on.size < 3:
-        return False, None
-    h = float(np.mean(r.height_m) / r.height_norm_m)
-    sw = analysis.swing_ratio(analysis.leg_swing(r.u), free_swing)
-    lock = analysis.beat_lock(analysis.event_times(analysis.limb_signal(r.u).real[:, 0]), on)
-    # In step at the end and for most of the second half: a person's beat slips now and then, and
-    # the robot that falls back into step within a few beats is locked to it.
-    ok = (analysis.is_upright(h) and sw >= MIN_SWING_RATIO and lock.locked
-          and lock.locked_share(0.5 * duration) >= PERSON_MIN_SHARE)
-    first = lock.first_locked_s
-    return ok, (lock.beats_between(float(on[0]), first) if ok and first is not None else None)
+    on = person_beats(bpm, s.jitter, duration)
+    r, lock = lock_run(cpg, filter, body, on, frames=frames, seed=s.cpg, adaptive=adaptive, deaf=deaf)
+    return person_verdict(r, lock, on, free_swing, duration)
 
 
 def tempo_map(cpg, filter, body="normal", *, tempos=None, t0_s: float | None = None, seed: int = 111,
@@ -356,6 +375,8 @@ def tempo_map(cpg, filter, body="normal", *, tempos=None, t0_s: float | None = N
     tempos = (ratio_tempos(t0) + bpm_tempos()) if tempos is None else tuple(tempos)
     s0 = sigma0(cpg, filter, seed=seed)
     points = []
+    deaf_runs = {}  # the person column's controls, run i
+    duration = frames * units.DECISION_S
     for tp in tempos:
         ratio = tp.period_s / t0
         runs = []
@@ -382,8 +403,15 @@ def tempo_map(cpg, filter, body="normal", *, tempos=None, t0_s: float | None = N
             p_locked = sum(ok for ok, _ in pr) > repeats / 2
             pb = [x for ok, x in pr if ok and x is not None]
             p_beats = float(np.median(pb)) if p_locked and pb else None
-            deaf = [person_run(cpg, filter, b, tp.value, free, seed=run_seeds(seed, i).cpg, frames=frames,
-                               deaf=True)[0] for i in range(repeats)]
+            deaf = []
+            for i in range(repeats):
+                s = run_seeds(run_seeds(seed, i).cpg)
+                on = person_beats(tp.value, s.jitter, duration)
+                if i not in deaf_runs:  # it hears nothing: one run serves every tempo
+                    deaf_runs[i] = lock_run(cpg, filter, b, on, frames=frames, seed=s.cpg, deaf=True)[0]
+                r = deaf_runs[i]
+                lock = analysis.beat_lock(analysis.lock_events(r.u), on)
+                deaf.append(person_verdict(r, lock, on, free, duration)[0])
             p_deaf = sum(deaf) > repeats / 2
         points.append(TempoPoint(
             range=tp.range, value=tp.value, period_s=tp.period_s, ratio=ratio, locked=locked, n=n, m=m, q=q,
