@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from corob import presets, units
-from corob.model.adaptive import AdaptiveTimeScale, TimeScaleAdapter, lock_period_s
+from corob.model.adaptive import AdaptiveTimeScale, BeatPeriod, TimeScaleAdapter, lock_period_s
 from corob.sim import tempo
 from corob.sim.body import Body
 from corob.sim.evaluate import sigma0, stimulated_run
@@ -157,7 +157,7 @@ def test_evaluate_preset_runs_the_robot_as_the_preset_plays_it(tmp_path, default
 
 
 def test_a_tempo_step_is_taken_up_two_beats_after_it_and_a_persons_scatter_is_not_taken_for_one():
-    period = TimeScaleAdapter._beat_period
+    period = BeatPeriod._beat_period
     iv = [0.6] * 10
     assert period(iv, 0.6) == pytest.approx(0.6)
     iv += [0.375]

@@ -27,6 +27,7 @@ from scipy import fft as sp_fft
 from scipy import signal as sp_signal
 
 from corob import units
+from corob.model.adaptive import tempo_starts
 
 __all__ = [
     "GAITS",
@@ -747,8 +748,6 @@ def beat_lock(event_times_s, onset_times_s, *, window_beats: float = LOCK_WINDOW
         first -= 1
     # "Locked after K beats" counts the beats of this tempo: from its first beat (the run's, or the
     # one at which a tempo step was taken up, the adapter's own rule) to the lock.
-    from corob.model.adaptive import tempo_starts
-
     starts = on[tempo_starts(on)]
     lost = float(starts[starts <= ev[first]][-1]) if (starts <= ev[first]).any() else float(on[0])
     return BeatLock(**base, since_s=float(ev[first]), n=n, m=m, tempo_from_s=lost,

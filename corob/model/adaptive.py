@@ -36,7 +36,7 @@ import numpy as np
 from corob import units
 from corob.errors import UserError
 
-__all__ = ["AdaptiveTimeScale", "TimeScaleAdapter", "lock_period_s", "tempo_starts"]
+__all__ = ["AdaptiveTimeScale", "BeatPeriod", "TimeScaleAdapter", "lock_period_s", "tempo_starts"]
 
 
 @dataclass(frozen=True)
@@ -168,72 +168,37 @@ _STEP_SIGMAS = 3.0
 _STEP_AGREE = 0.1
 
 
-def tempo_starts(onset_times_s) -> list[int]:
-    """The indices of the onsets at which a tempo began: the first, and each onset where the
-    adapter's rule (:meth:`TimeScaleAdapter._beat_period`) took up a new tempo (its second
-    interval at that tempo), replayed over the onsets as the adapter hears them."""
-    on = np.asarray(onset_times_s, dtype=float).ravel()
-    starts = [0] if on.size else []
-    iv: list[float] = []
-    period = None
-    for i in range(1, on.size):
-        iv.append(float(on[i] - on[i - 1]))
-        del iv[:-_INTERVALS]
-        before = len(iv)
-        period = TimeScaleAdapter._beat_period(iv, period)
-        if period is not None and len(iv) == 2 and before > 2:
-            starts.append(i - 2)  # the new tempo's first interval began two onsets back
-    return starts
+class BeatPeriod:
+    """The beat period as the adapter hears the onsets, one at a time (the adapter's, and the lock
+    measure's tempo starts, :func:`tempo_starts`).
 
+    ``period``: None until two onsets have come; ``last``: the latest onset.  When no onset has
+    come for twice ``hold_beats`` beat periods the beats stopped, and the next starts a new tempo.
+    """
 
-class TimeScaleAdapter:
-    """The causal state of the adaptive time scale: call :meth:`update` once per decision."""
+    def __init__(self, hold_beats: float = AdaptiveTimeScale.hold_beats):
+        self.hold_beats = hold_beats
+        self.period: float | None = None
+        self.last: float | None = None
+        self._iv: list[float] = []  # intervals since the tempo last changed
 
-    #: Samples of the leg neuron kept to find its mid level (1.5 s: a slow gait's whole cycle).
-    _WINDOW = int(round(1.5 / units.STEP_S))
-
-    def __init__(self, settings: AdaptiveTimeScale):
-        self.settings = settings
-        self.scale = 1.0
-        self._n = 0  # CPG steps seen
-        self._x = np.zeros(self._WINDOW)  # ring buffer of h(u_A)
-        self._filled = 0
-        self._armed = False
-        self._events: list[float] = []  # times of the recent gait events, s
-        self._last_scale = 1.0  # c over the last gait cycle (its period is about c x base)
-        self._onsets: list[float] = []
-        self._intervals: list[float] = []  # between onsets, since the tempo last changed
-        self._bases: list[float] = []
-        self._free: list[float] = []  # period / c of cycles run without beats
-        self._fb = 1.0  # the feedback factor on top of the feed-forward P / base
-        self._since = 0.0
-        self._was_active = False
-        self.beat_period_s: float | None = None
-        self.gait_period_s: float | None = None
-        self.lock_s: float | None = None
-
-    @property
-    def beats_active(self) -> bool:
-        """Whether an onset came within ``hold_beats`` beat periods of the latest step."""
-        if self.beat_period_s is None or not self._onsets:
-            return False
-        return self._n * units.STEP_S - self._onsets[-1] <= self.settings.hold_beats * self.beat_period_s
-
-    def _onset(self, t: float) -> None:
-        on, iv = self._onsets, self._intervals
-        if on and self.beat_period_s is not None and t - on[-1] > 2 * self.settings.hold_beats * self.beat_period_s:
-            on.clear()  # the beats stopped and started again: a new tempo
-            iv.clear()
-            self.beat_period_s = None
-        if on:
-            iv.append(t - on[-1])
+    def add(self, t: float) -> int | None:
+        """Take the onset at ``t`` s; returns how many onsets back the tempo it belongs to began (0: at
+        this one, the first or after the beats stopped; 2: a step taken up now), None when it goes on."""
+        iv = self._iv
+        if self.last is not None and self.period is not None and t - self.last > 2 * self.hold_beats * self.period:
+            iv.clear()  # the beats stopped and started again: a new tempo
+            self.period = self.last = None
+        began = 0 if self.last is None else None
+        if self.last is not None:
+            iv.append(t - self.last)
             del iv[:-_INTERVALS]
-        on.append(t)
-        del on[:-8]
+        self.last = t
         if not iv:
-            return
-        self.beat_period_s = self._beat_period(iv, self.beat_period_s)
-        self._retarget(t)
+            return began
+        before = len(iv)
+        self.period = self._beat_period(iv, self.period)
+        return 2 if len(iv) == 2 and before > 2 else began
 
     @staticmethod
     def _beat_period(iv: list, period: float | None) -> float:
@@ -260,6 +225,60 @@ class TimeScaleAdapter:
                 iv[:] = [a, b]
                 return float(0.5 * (a + b))
         return float(np.median(d / k))
+
+
+def tempo_starts(onset_times_s) -> list[int]:
+    """The indices of the onsets at which a tempo began, as :class:`BeatPeriod` hears them: the
+    first, each after the beats stopped, and the first of a tempo step's intervals."""
+    beat = BeatPeriod()
+    starts = []
+    for i, t in enumerate(np.asarray(onset_times_s, dtype=float).ravel()):
+        back = beat.add(float(t))
+        if back is not None:
+            starts.append(i - back)
+    return starts
+
+
+class TimeScaleAdapter:
+    """The causal state of the adaptive time scale: call :meth:`update` once per decision."""
+
+    #: Samples of the leg neuron kept to find its mid level (1.5 s: a slow gait's whole cycle).
+    _WINDOW = int(round(1.5 / units.STEP_S))
+
+    def __init__(self, settings: AdaptiveTimeScale):
+        self.settings = settings
+        self.scale = 1.0
+        self._n = 0  # CPG steps seen
+        self._x = np.zeros(self._WINDOW)  # ring buffer of h(u_A)
+        self._filled = 0
+        self._armed = False
+        self._events: list[float] = []  # times of the recent gait events, s
+        self._last_scale = 1.0  # c over the last gait cycle (its period is about c x base)
+        self._beat = BeatPeriod(settings.hold_beats)
+        self._bases: list[float] = []
+        self._free: list[float] = []  # period / c of cycles run without beats
+        self._fb = 1.0  # the feedback factor on top of the feed-forward P / base
+        self._since = 0.0
+        self._was_active = False
+        self.gait_period_s: float | None = None
+        self.lock_s: float | None = None
+
+    @property
+    def beat_period_s(self) -> float | None:
+        """The beat period heard so far (:class:`BeatPeriod`), None before two onsets."""
+        return self._beat.period
+
+    @property
+    def beats_active(self) -> bool:
+        """Whether an onset came within ``hold_beats`` beat periods of the latest step."""
+        if self.beat_period_s is None or self._beat.last is None:
+            return False
+        return self._n * units.STEP_S - self._beat.last <= self.settings.hold_beats * self.beat_period_s
+
+    def _onset(self, t: float) -> None:
+        self._beat.add(t)
+        if self.beat_period_s is not None:
+            self._retarget(t)
 
     def _base_s(self) -> float | None:
         """The CPG's own period at c = 1: the median of period / c over recent free cycles (else any)."""
