@@ -7,20 +7,16 @@ here they are played live, audible or silent, on the session clock.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 
 import numpy as np
 
+from corob.checks import is_number
 from corob.errors import UserError
 from corob.model.metronome import BeatSchedule, MetronomeSpec, parse_metronome
 
 __all__ = ["MetronomeSpec", "parse_metronome", "Metronome", "click"]
-
-
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def click(sample_rate: float, duration_s: float = 0.012) -> np.ndarray:
@@ -57,7 +53,7 @@ class Metronome:
                  device=None):
         if not isinstance(spec, MetronomeSpec):
             raise UserError(f"spec must be a MetronomeSpec (see parse_metronome), got {spec!r}")
-        if not _is_number(lead_in_s) or lead_in_s < 0:
+        if not is_number(lead_in_s) or lead_in_s < 0:
             raise UserError(f"lead_in_s must be a number of seconds >= 0, got {lead_in_s!r}")
         self.spec = spec
         self.seed = seed
@@ -84,7 +80,7 @@ class Metronome:
 
     def offline(self, duration_s: float) -> np.ndarray:
         """The sounding beat times in [0, duration_s), shape (n,), seconds."""
-        if not _is_number(duration_s) or duration_s < 0:
+        if not is_number(duration_s) or duration_s < 0:
             raise UserError(f"duration_s must be a number of seconds >= 0, got {duration_s!r}")
         return np.asarray(BeatSchedule(self.spec, self.seed).until(float(duration_s)), dtype=np.float64)
 

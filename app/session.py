@@ -140,7 +140,7 @@ class SyncTracker:
 
 
 def lock_text(scores: dict) -> str:
-    """The lock in words: "locked 1:1 after 3 beats" (out of step for 3 beats first), or "not locked"."""
+    """The lock in words: "locked 1:1 after 3 beats" (3 beats of this tempo before it locked), or "not locked"."""
     if scores.get("locked_since_s") is None:
         return "not locked"
     k = scores.get("lock_after_beats")

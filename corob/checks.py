@@ -21,7 +21,7 @@ import os
 
 from corob.errors import UserError
 
-__all__ = ["Number", "Integer", "available_cores", "nonempty_name", "workers_arg", "window_arg",
+__all__ = ["Number", "Integer", "is_number", "available_cores", "nonempty_name", "workers_arg", "window_arg",
            "check_workers", "I_DC", "THETA_C", "RENDER_S", "THETA_C_AMPLITUDE", "RATIO", "T0_S", "JITTER",
            "DURATION_S", "TIME_S", "SEED", "REPEATS", "CPG_STEPS", "BURN_IN", "MAX_LAG", "FPS", "PIXELS",
            "SKIP_EVERY", "POP", "GENERATIONS", "PARTITIONS", "PROBABILITY", "COUNT", "MAX_CPG_STEPS"]
@@ -131,6 +131,11 @@ class Integer:
         if not self._ok(v):
             raise argparse.ArgumentTypeError(f"must be {self.valid}, got {text!r}")
         return v
+
+
+def is_number(v) -> bool:
+    """A finite real number given as one (an int or float, not a bool, not a string)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def available_cores() -> int:

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from corob.checks import is_number
 from corob.errors import UserError
 
 __all__ = ["MetronomeSpec", "parse_metronome", "BeatSchedule", "BPM_RANGE", "JITTER_MAX", "JITTER_CLIP",
@@ -82,7 +83,7 @@ class MetronomeSpec:
         for name in ("bpm",) + (("ramp_to_bpm",) if self.ramp_to_bpm is not None else ()) \
                 + (("step_to_bpm",) if self.step_to_bpm is not None else ()):
             v = getattr(self, name)
-            if not _is_number(v) or not BPM_RANGE[0] <= v <= BPM_RANGE[1]:
+            if not is_number(v) or not BPM_RANGE[0] <= v <= BPM_RANGE[1]:
                 raise UserError(f"{name} must be in [{BPM_RANGE[0]:g}, {BPM_RANGE[1]:g}] beats per minute, got {v!r}")
         if isinstance(self.skip_every, bool) or not isinstance(self.skip_every, int) \
                 or self.skip_every < 0 or self.skip_every == 1:
@@ -90,19 +91,19 @@ class MetronomeSpec:
         if self.pattern is not None and (not isinstance(self.pattern, str) or not self.pattern
                                          or set(self.pattern) - {"x", "."} or "x" not in self.pattern):
             raise UserError(f"pattern must be x (sounding) and . (silent) with at least one x, got {self.pattern!r}")
-        if not _is_number(self.jitter_frac) or not 0 <= self.jitter_frac <= JITTER_MAX:
+        if not is_number(self.jitter_frac) or not 0 <= self.jitter_frac <= JITTER_MAX:
             raise UserError(f"jitter_frac must be in [0, {JITTER_MAX:g}], got {self.jitter_frac!r}")
         if (self.ramp_to_bpm is None) != (self.ramp_s is None):
             raise UserError(f"ramp_to_bpm and ramp_s go together, got {self.ramp_to_bpm!r} and {self.ramp_s!r}")
-        if self.ramp_s is not None and (not _is_number(self.ramp_s) or self.ramp_s <= 0):
+        if self.ramp_s is not None and (not is_number(self.ramp_s) or self.ramp_s <= 0):
             raise UserError(f"ramp_s must be a positive number of seconds, got {self.ramp_s!r}")
         if (self.step_to_bpm is None) != (self.step_at_s is None):
             raise UserError(f"step_to_bpm and step_at_s go together, got {self.step_to_bpm!r} and {self.step_at_s!r}")
-        if self.step_at_s is not None and (not _is_number(self.step_at_s) or self.step_at_s < 0):
+        if self.step_at_s is not None and (not is_number(self.step_at_s) or self.step_at_s < 0):
             raise UserError(f"step_at_s must be a number of seconds >= 0, got {self.step_at_s!r}")
         if self.step_at_s is not None and self.ramp_s is not None and self.step_at_s < self.ramp_s:
             raise UserError(f"a tempo step must come after the ramp ends ({self.ramp_s:g} s), got {self.step_at_s:g} s")
-        if not _is_number(self.wander) or not 0 <= self.wander <= JITTER_MAX:
+        if not is_number(self.wander) or not 0 <= self.wander <= JITTER_MAX:
             raise UserError(f"wander must be in [0, {JITTER_MAX:g}], got {self.wander!r}")
         if self.poly is not None:
             ok = isinstance(self.poly, tuple) and len(self.poly) == 2 and all(
@@ -142,10 +143,6 @@ class MetronomeSpec:
     def __str__(self) -> str:
         items = self.items()
         return f"metronome:{self.bpm:g}" + (":" + ",".join(items) if items else "")
-
-
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _bad(text, what) -> ValueError:
