@@ -110,14 +110,35 @@ def _tempo_lag(env: np.ndarray, train: np.ndarray, hop_s: float, *, centre_bpm: 
     return lag
 
 
+def _tempo_cues(signal, sample_rate: float) -> np.ndarray:
+    """The onsets whose periodicity gives the tempo: aubio's HFC onsets as aubio sets them up
+    (1024/256 samples at 44.1 kHz, its own threshold and silence gate).  Not the app's onset
+    detector (:mod:`app.onsets`): that one also hears the hats and rides between the beats, which
+    is right for the robot's impulses but pulls the tempo to 1.5 beats on a drummer's fills
+    (measured on ``benchmarks/realset``: mean beat F 0.85 with its onsets, 0.92 with these).
+    The price: an 8-bit file's quantisation noise in a reverb tail has HFC onsets of its own,
+    which halve the tempo there (aubio's threshold 0.5 keeps it, at real F 0.83)."""
+    try:
+        import aubio
+    except ImportError:
+        raise SetupError("beat tracking needs aubio (pip install aubio-ledfx)") from None
+    x = _mono(signal).astype(np.float32)
+    hop = 2 ** max(4, int(math.floor(math.log2(0.006 * sample_rate))))
+    o = aubio.onset("hfc", 4 * hop, hop, int(round(sample_rate)))
+    x = np.concatenate([x, np.zeros(4 * hop, dtype=np.float32)])  # releases the last onsets
+    out = []
+    for i in range(0, x.size - hop + 1, hop):
+        if o(x[i:i + hop])[0]:
+            out.append(o.get_last_s())
+    return np.asarray(out, dtype=np.float64)
+
+
 def track_beats(signal, sample_rate: float, *, tightness: float = 100.0, min_onsets: int = 4) -> np.ndarray:
     """Beat times (s from the first sample), shape (n,), of a whole signal (see the module
     docstring).  The beats span the music only: from its first to its last onset
-    (:func:`app.onsets.detect_onsets`), and there are none when it has fewer than
+    (:func:`_tempo_cues`), and there are none when it has fewer than
     ``min_onsets`` onsets (silence, steady noise, held tones)."""
-    from .onsets import detect_onsets
-
-    onsets = detect_onsets(signal, sample_rate)
+    onsets = _tempo_cues(signal, sample_rate)
     if onsets.size < min_onsets:
         return np.zeros(0)
     env, hop_s = beat_envelope(signal, sample_rate)

@@ -5,31 +5,21 @@ hands the real-time loop onset times in seconds on ONE session clock: ``time.per
 minus the session's ``t0``.  The protocol below is that contract; the implementations live in
 ``app.metronome``, ``app.audio``, ``app.midi`` and ``app.keyboard``.
 
-The detector (:class:`OnsetDetector`) is aubio's high-frequency-content onset function and
-peak picker (Masri 1996; Brossier 2006), through the ``aubio-ledfx`` wheels, chosen by
-``benchmarks/onsets.py``: on General-MIDI renderings of drums, bass, piano, soft legato piano,
-a 3:2 polyrhythm and a pop groove it scores onset F >= 0.96 on every file (mir_eval, 50 ms),
-where corob's first spectral-flux detector (``benchmarks/spectral_flux_v0.py``) scored
-0.37-0.99 and flooded on steady tones (55 onsets in 3 s of a 440 Hz sine).  Around aubio:
-
-* analysis sizes scale with the sample rate: hop = the power of two nearest below 6 ms, frame
-  = 4 hops (256 and 1024 samples at 44.1 and 48 kHz), and the reported onset is aubio's peak
-  moved back by 4 hops, so an onset is declared at most 5 hops (29 ms at 44.1 kHz) after
-  its time (:attr:`OnsetDetector.latency_s`);
-* aubio's own silence gate looks at the newest hop when a peak is confirmed, which drops every
-  short click followed by digital silence; it is replaced by a gate on the peak level of the
-  last 2 frames (``silence_db``), and aubio is fed the signal plus a constant 1e-6 so its
-  gate never fires;
-* the stream's start: what came before it is taken as silence (aubio is first fed a pre-roll
-  of it), so a file that begins with a drum hit has an onset at 0 s, one that begins with a
-  held tone exactly one, at 0 s, and onsets in the first tens of ms count like any others;
-* blocks of any size are cut into hops, so a file fed at once (:func:`detect_onsets`) and
-  the same samples fed live give identical onsets.
+The detector (:class:`OnsetDetector`) is a causal log-mel spectral flux with SuperFlux's
+maximum filter (Böck & Widmer 2013) and a floor relative to the loudest sound heard so far,
+chosen by ``benchmarks/onsets.py`` with mir_eval (50 ms) over two sets: General-MIDI and drum-kit
+renders with exact truth (``benchmarks/musicset.py``), and real recordings with human annotations
+(``benchmarks/realset``: MDB Drums excerpts and madmom's test recording), split once into files
+tuned on and files held out.  On the held-out recordings it scores mean F 0.976 (lowest 0.93),
+where librosa's defaults score 0.972 and aubio's HFC detector, corob's before, 0.918 (0.77 on
+madmom's recording); on the renders it keeps >= 0.97 on every clear file but one (0.89, like
+librosa, on a burst inside a held electro kick that the score does not count), and gives one
+onset, at the start, for 3 s of a sine, a chord, a 50 Hz hum or full-scale noise, where
+librosa's defaults give 25-62.  The search that led to it: ``benchmarks/onset_flux_search.py``.
 """
 
 from __future__ import annotations
 
-import collections
 import math
 from typing import Protocol, runtime_checkable
 
@@ -80,65 +70,123 @@ def _positive(name, value, *, integer=False, allow_zero=False):
     return int(value) if integer else float(value)
 
 
-def _aubio():
-    try:
-        import aubio
-    except ImportError:
-        raise SetupError("onset detection needs aubio (pip install aubio-ledfx, part of corob[app])") from None
-    return aubio
+def _mel_bank(sample_rate: float, n_fft: int, n_mels: int, fmin: float, fmax: float) -> np.ndarray:
+    """Triangular mel filters, shape (n_mels, n_fft // 2 + 1), each scaled to a mean gain of 1 over
+    its bins, so a band's level does not depend on its width."""
+    def hz2mel(f):
+        return 2595.0 * np.log10(1.0 + f / 700.0)
+
+    def mel2hz(m):
+        return 700.0 * (10 ** (m / 2595.0) - 1.0)
+
+    pts = mel2hz(np.linspace(hz2mel(fmin), hz2mel(min(fmax, sample_rate / 2)), n_mels + 2))
+    freqs = np.arange(n_fft // 2 + 1) * sample_rate / n_fft
+    fb = np.zeros((n_mels, freqs.size))
+    for i in range(n_mels):
+        lo, c, hi = pts[i:i + 3]
+        fb[i] = np.maximum(0, np.minimum((freqs - lo) / max(c - lo, 1e-9), (hi - freqs) / max(hi - c, 1e-9)))
+        if fb[i].sum() == 0:  # a band narrower than a bin (low frequencies, short frames): its nearest bin
+            fb[i, np.argmin(abs(freqs - c))] = 1.0
+        fb[i] *= (fb[i] > 0).sum() / fb[i].sum()
+    return fb
 
 
 class OnsetDetector:
     """Streaming onset detector: feed blocks of any size, get onset times back.
 
-    ``sample_rate`` in Hz; ``threshold``: aubio's peak-picking threshold (0.5: the
-    measured choice, see the module docstring); ``silence_db``: onsets where the signal's
-    peak over the last two frames is below this level (dBFS) are dropped;
-    ``min_interval_s``: the shortest interval between two onsets.
+    A causal log-mel spectral flux with SuperFlux's maximum filter (Böck & Widmer 2013), chosen
+    by ``benchmarks/onsets.py`` on renders and real recordings (see the module docstring):
 
-    :meth:`process` returns onset times in seconds from the first sample fed.
+    * frames of 4 hops (1024 samples at 44.1 kHz, Hann window), 64 mel bands 30 Hz - 16 kHz,
+      band levels in dB (full-scale sine 0 dB), floored at ``floor_db``;
+    * every band is also floored ``rel_db`` below the loudest band heard so far (held, decaying
+      3 dB/s): quantisation noise and a room's hiss under loud music stay below it;
+    * the flux of a frame: each band's rise over the maximum of its own and its two neighbours'
+      levels in the previous 6 frames (35 ms), so a tremolo, a vibrato or a decay's beating does
+      not count; the rises are averaged over the bands;
+    * a peak counts when it is the maximum of the last 30 ms and the next 2 frames, exceeds the
+      mean over the last 100 ms and the next 2 frames by ``delta`` dB, and comes
+      ``min_interval_s`` after the previous onset.
+
+    An onset is reported 10 ms before the end of its peak frame (where the Hann window's weight
+    puts an attack's flux peak) and declared when the 2 frames after it are in: at most
+    :attr:`latency_s` (22 ms at 44.1 kHz) after its time.  What came before the stream is taken
+    as silence, so a file that begins with a drum hit has an onset at 0 s, one that begins with a
+    held tone exactly one.  Blocks of any size are cut into hops and every frame is computed on
+    its own, so a file fed at once (:func:`detect_onsets`) and the same samples fed live give
+    identical onsets.  :meth:`process` returns onset times in seconds from the first sample fed.
     """
 
     HOP_S = 0.006  # the hop: the power of two of samples nearest below this
+    N_MELS, FMIN_HZ, FMAX_HZ = 64, 30.0, 16000.0
+    MAX_FRAMES = 6  # the maximum filter's memory (frames before)
+    AFTER = 2  # frames of look-ahead of the peak picker
+    PRE_MAX_S, PRE_AVG_S = 0.03, 0.1
+    OFFSET_S = 0.007  # from the peak frame's end to the onset time reported
+    REL_DECAY_DB_S = 3.0
 
-    def __init__(self, sample_rate: float, *, threshold: float = 0.5, silence_db: float = -70.0,
-                 min_interval_s: float = 0.05):
+    def __init__(self, sample_rate: float, *, delta: float = 0.4, rel_db: float = 50.0, floor_db: float = -90.0,
+                 min_interval_s: float = 0.03):
         self.sample_rate = _positive("sample_rate", sample_rate)
-        self.threshold = _positive("threshold", threshold)
-        if not isinstance(silence_db, (int, float)) or isinstance(silence_db, bool) or not -200 <= silence_db <= 0:
-            raise UserError(f"silence_db must be a level in dBFS in [-200, 0], got {silence_db!r}")
-        self.silence_db = float(silence_db)
+        self.delta = _positive("delta", delta)
+        self.rel_db = _positive("rel_db", rel_db)
+        if not isinstance(floor_db, (int, float)) or isinstance(floor_db, bool) or not -200 <= floor_db < 0:
+            raise UserError(f"floor_db must be a level in dB in [-200, 0), got {floor_db!r}")
+        self.floor_db = float(floor_db)
         self.min_interval_s = _positive("min_interval_s", min_interval_s, allow_zero=True)
-        self.hop = 2 ** max(4, int(math.floor(math.log2(self.HOP_S * self.sample_rate))))
+        sr = self.sample_rate
+        self.hop = 2 ** max(4, int(math.floor(math.log2(self.HOP_S * sr))))
         self.frame = 4 * self.hop
-        self._delay = 4 * self.hop
-        self._gate = 10.0 ** (self.silence_db / 20.0)
-        self._aubio_mod = _aubio()
+        hop_s = self.hop / sr
+        self._pre_max = max(1, round(self.PRE_MAX_S / hop_s))
+        self._pre_avg = max(1, round(self.PRE_AVG_S / hop_s))
+        self._wait = round(self.min_interval_s / hop_s)
+        self._window = np.hanning(self.frame + 1)[:-1]
+        self._bank = _mel_bank(sr, self.frame, self.N_MELS, self.FMIN_HZ, self.FMAX_HZ)
+        self._norm = (self._window.sum() / 2) ** 2
+        self._decay = self.REL_DECAY_DB_S * hop_s  # dB a frame
         self.reset()
 
     @property
     def latency_s(self) -> float:
-        """The longest an onset can wait before it is declared: aubio's peak picker looks
-        ``delay`` (4 hops) ahead and the peak lies within the newest hop; the caller's block
+        """The longest an onset can wait before it is declared: the peak picker's look-ahead
+        (2 hops) and the 10 ms from the onset's time to its peak frame's end; the caller's block
         buffering comes on top."""
-        return (self._delay + self.hop) / self.sample_rate
+        return self.AFTER * self.hop / self.sample_rate + self.OFFSET_S
 
     def reset(self) -> None:
         """Forget all input: the next sample fed is time 0 again."""
-        o = self._aubio_mod.onset("hfc", self.frame, self.hop, int(round(self.sample_rate)))
-        o.set_threshold(self.threshold)
-        o.set_silence(-200.0)  # never: the gate below replaces it
-        o.set_minioi_s(self.min_interval_s)
-        o.set_delay(self._delay)
-        self._onset = o
-        self._pending = np.zeros(0, dtype=np.float32)
-        self._peaks = collections.deque([0.0] * (2 * self.frame // self.hop), maxlen=2 * self.frame // self.hop)  # of the last hops, for the gate
-        # aubio treats its first frames apart (an onset at 0 whenever they are not silent, then
-        # none for min_interval_s): a pre-roll of silence takes it past them, so the stream's
-        # first samples are peak-picked like any others (an onset in them counts).
-        n_pre = self._delay + self.frame + int(math.ceil(self.min_interval_s * self.sample_rate))
-        self._pre = self.hop * int(math.ceil(n_pre / self.hop))
-        self.process(np.zeros(self._pre))
+        self._pending = np.zeros(0)
+        self._tail = np.zeros(self.frame - self.hop)  # the samples before the next hop: silence
+        self._k = 0  # frames computed; frame k ends at sample k * hop
+        self._loudest = -math.inf  # max over frames j of (loudest band + j * decay): the held peak, unrolled
+        self._levels = np.full((self.MAX_FRAMES, self.N_MELS), self.floor_db)  # the last frames' 3-band maxima
+        # The flux of the frames not yet decided, after the last 100 ms of decided ones (silence before).
+        self._flux = np.zeros(self._pre_avg)
+        self._decided = 0  # frames decided
+        self._last_onset = -10 ** 9
+
+    def _frames(self, hops: np.ndarray) -> np.ndarray:
+        """The flux of the frames that end with each of these hops, shape (m,)."""
+        m, h = hops.shape
+        x = np.concatenate([self._tail, hops.ravel()])
+        self._tail = x[x.size - (self.frame - h):]
+        frames = np.lib.stride_tricks.sliding_window_view(x, self.frame)[::h][:m]
+        power = np.abs(np.fft.rfft(frames * self._window, axis=1)) ** 2 / self._norm
+        # einsum's own loops, not BLAS: a frame's levels must not depend on how many frames came with it.
+        bands = np.einsum("fk,bk->fb", power, self._bank)
+        level = 10.0 * np.log10(np.maximum(bands, 10.0 ** (self.floor_db / 10.0)))
+        k = self._k + 1 + np.arange(m)
+        unrolled = np.maximum.accumulate(np.concatenate([[self._loudest], level.max(axis=1) + k * self._decay]))[1:]
+        self._loudest = unrolled[-1]
+        level = np.maximum(level, (unrolled - k * self._decay - self.rel_db)[:, None])
+        self._k += m
+        padded = np.pad(level, ((0, 0), (1, 1)), mode="edge")
+        spread = np.maximum(np.maximum(padded[:, :-2], padded[:, 1:-1]), padded[:, 2:])
+        history = np.concatenate([self._levels, spread])
+        before = np.lib.stride_tricks.sliding_window_view(history[:-1], self.MAX_FRAMES, axis=0).max(axis=2)
+        self._levels = history[history.shape[0] - self.MAX_FRAMES:]
+        return np.maximum(level - before, 0.0).sum(axis=1) / self.N_MELS
 
     def process(self, block) -> list[float]:
         """Feed samples, shape (n,) or (n, channels) (channels are averaged); return the onsets
@@ -150,27 +198,37 @@ class OnsetDetector:
             raise UserError(f"block must have shape (n,) or (n, channels), got shape {np.shape(block)}")
         if not np.all(np.isfinite(x)):
             raise UserError("block contains NaN or infinite samples")
-        data = np.concatenate([self._pending, x.astype(np.float32)])
-        h, sr = self.hop, self.sample_rate
+        # float32 first: the microphone's samples are float32, a file's the same samples as float64.
+        data = np.concatenate([self._pending, x.astype(np.float32).astype(np.float64)])
+        h = self.hop
         m = data.size // h
-        hops = data[:m * h].reshape(m, h)
-        peaks = np.abs(hops).max(axis=1) if m else np.zeros(0)
-        hops = hops + np.float32(1e-6)  # aubio's gate never fires on a floor far below any sound (-120 dBFS)
-        out = []
-        for k in range(m):
-            self._peaks.append(float(peaks[k]))
-            if self._onset(hops[k])[0]:
-                t = (self._onset.get_last() - self._pre) / sr
-                if max(self._peaks) >= self._gate:
-                    out.append(max(0.0, t))  # a sound from the first sample: aubio's peak can fall a hop early
         self._pending = data[m * h:]
+        if m == 0:
+            return []
+        self._flux = np.concatenate([self._flux, self._frames(data[:m * h].reshape(m, h))])
+        # Frame k (the first not decided) needs pre_avg frames before it and AFTER after it.
+        pa, pm, after = self._pre_avg, self._pre_max, self.AFTER
+        n_ready = self._flux.size - pa - after
+        out = []
+        if n_ready > 0:
+            win = np.lib.stride_tricks.sliding_window_view(self._flux, pa + after + 1)[:n_ready]
+            centre = win[:, pa]
+            peak = (centre > 0) & (centre >= win[:, pa - pm:].max(axis=1)) \
+                & (centre >= win.sum(axis=1) / (pa + after + 1) + self.delta)
+            for i in np.flatnonzero(peak):
+                k = self._decided + 1 + int(i)  # frames are counted from 1: frame 0 is the silence before
+                if k - self._last_onset >= self._wait:
+                    self._last_onset = k
+                    out.append(max(0.0, k * h / self.sample_rate - self.OFFSET_S))
+            self._decided += n_ready
+            self._flux = self._flux[n_ready:]
         return out
 
     def flush(self, duration_s: float) -> list[float]:
         """The onsets still held by the look-ahead at the end of a stream of ``duration_s``:
         silence is fed to release them, and those in the stream's last frame are dropped, since
         the cut to silence is itself a transient (a held tone would end in an onset)."""
-        out = self.process(np.zeros(self._delay + 2 * self.hop - self._pending.size))
+        out = self.process(np.zeros(self.frame + (self.AFTER + 1) * self.hop - self._pending.size))
         return [t for t in out if t < duration_s - self.frame / self.sample_rate]
 
 
