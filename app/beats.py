@@ -5,21 +5,34 @@ the robot to step with its beat.  Two trackers, one per situation:
 
 * :func:`track_beats` (files: the whole signal is known ahead): Ellis's dynamic-programming
   tracker (D. Ellis, "Beat tracking by dynamic programming", J. New Music Research 2007),
-  the method of librosa's ``beat_track``, written here in NumPy so the app needs no librosa:
+  the method of librosa's ``beat_track``, in NumPy:
 
       E_k  = sum over bins of max(0, log(1 + g|X_k|) - log(1 + g|X_{k-1}|)), high-passed, unit sd
       P    = argmax over lags of (0.3 autocorr(E) + 0.7 autocorr(onset train)) x a log-normal
              tempo prior (centre 120 bpm, 1 octave; see :func:`_tempo_lag` for the mix)
       C_k  = E_k + max over j in [k - 2P, k - P/2] of (C_j - tightness (log((k - j) / P))^2)
 
-  and the beats are the back-trace of the best C near the end.  One global tempo: a piece
-  whose tempo changes gets beats at the tempo that fits it best (the measurement says how
-  well: benchmarks/onsets.py).
+  and the beats are the back-trace of the best C near the end; the onset train is aubio's HFC
+  onsets (:func:`_tempo_cues`).  One global tempo: a piece whose tempo changes gets beats at the
+  tempo that fits it best.  Kept where it measures better than the maintained alternatives, on
+  the real recordings of ``benchmarks/realset`` (18 excerpts, human-annotated beats; mean F at
+  70 ms / CMLt / AMLt, untrimmed; ``benchmarks/onsets.py``):
+
+      track_beats (this)                 0.93 / 0.93 / 0.98
+      librosa 0.11 beat.beat_track       0.72 / 0.59 / 0.73
+      madmom 0.17.dev0 RNN + DBN         0.98 / 0.93 / 0.98
+      LiveBeatTracker (causal, below)    0.64 / 0.51 / 0.52
+
+  and on the renders of ``benchmarks/musicset.py`` it scores F 1.00 on every steady file,
+  librosa 0.98.  madmom is not adopted: its PyPI release (0.16.1) fails to import on
+  Python >= 3.10, the fixed source is unreleased, and its models are CC BY-NC-SA; Beat This!
+  downloads its weights at first use, which cannot be reached here.
 * :class:`LiveBeatTracker` (microphone): aubio's causal ``tempo`` (P. Brossier, "Automatic
   annotation of musical audio for interactive applications", 2006; via the ``aubio-ledfx``
   wheels), fed block by block.  It predicts each beat from the past only; a beat is declared
   at most one hop (5.8 ms) after its time (:attr:`LiveBeatTracker.latency_s`), and it needs a
-  few beats to lock.
+  few beats to lock, and again after a tempo change: 6-8 s (12-16 beats) until 4 beats in a
+  row are on the beat, for steps between 90 and 140 bpm (``benchmarks/live_beats.py``).
 """
 
 from __future__ import annotations
@@ -34,6 +47,8 @@ __all__ = ["track_beats", "beat_envelope", "LiveBeatTracker"]
 
 #: The tracker's analysis hop in seconds (about 11.6 ms at 44.1 kHz).
 HOP_S = 512 / 44100
+#: Below this peak level (-70 dBFS) a tempo cue is silence.
+SILENCE = 10 ** (-70 / 20)
 TEMPO_RANGE_BPM = (40.0, 240.0)
 
 
@@ -125,12 +140,19 @@ def _tempo_cues(signal, sample_rate: float) -> np.ndarray:
     x = _mono(signal).astype(np.float32)
     hop = 2 ** max(4, int(math.floor(math.log2(0.006 * sample_rate))))
     o = aubio.onset("hfc", 4 * hop, hop, int(round(sample_rate)))
+    # aubio's silence gate looks at the newest hop when a peak is confirmed, which drops a short
+    # click followed by digital silence: a gate on the level around the onset replaces it.
+    o.set_silence(-200.0)
     x = np.concatenate([x, np.zeros(4 * hop, dtype=np.float32)])  # releases the last onsets
+    fed = x + np.float32(1e-6)  # and a floor far below any sound (-120 dBFS), so the gate never fires
     out = []
     for i in range(0, x.size - hop + 1, hop):
-        if o(x[i:i + hop])[0]:
-            out.append(o.get_last_s())
-    return np.asarray(out, dtype=np.float64)
+        if o(fed[i:i + hop])[0]:
+            out.append(o.get_last())
+    n = np.asarray(out, dtype=np.int64)
+    frame = 4 * hop
+    loud = [np.abs(x[max(0, k - frame):k + frame]).max(initial=0.0) >= SILENCE for k in n]
+    return n[np.asarray(loud, dtype=bool)] / float(sample_rate)
 
 
 def track_beats(signal, sample_rate: float, *, tightness: float = 100.0, min_onsets: int = 4) -> np.ndarray:

@@ -13,10 +13,17 @@ from corob import cli as core_cli
 __all__ = ["main"]
 
 
-def build_parser():
-    from . import duet, onsets_cli, play
+def _run_duet(args) -> int:
+    from .duet import run
 
-    return core_cli.build_parser(extra_commands=(play.add_parser, onsets_cli.add_parser, duet.add_parser))
+    return run(args)
+
+
+def build_parser():
+    from . import duet_cli, onsets_cli, play
+
+    return core_cli.build_parser(extra_commands=(play.add_parser, onsets_cli.add_parser,
+                                                 lambda sub: duet_cli.add_parser(sub, _run_duet)))
 
 
 def main(argv=None) -> int:

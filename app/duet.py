@@ -23,26 +23,18 @@ import time
 
 import numpy as np
 
-from corob import checks, units
+from corob import units
 from corob.errors import UserError
 
+from .duet_cli import DEFAULT_PRESETS, DEFAULT_RRD, MAX_ROBOTS
 from .loop import DecisionLoop, close_all
 
-__all__ = ["add_parser", "run", "DuetSession", "DuetError", "parse_robots", "LETTERS"]
+__all__ = ["run", "DuetSession", "DuetError", "parse_robots", "LETTERS"]
 
-DEFAULT_RRD = "corob-duet.rrd"
-DEFAULT_PRESETS = ("cpg-normal-seeded-m1", "cpg-normal-seeded-m2")
 #: Robots are named A, B, C, ... in the order of --preset.
 LETTERS = string.ascii_uppercase
-#: Most robots: the sound has this many voices, and real time ends well before.
-MAX_ROBOTS = 8
 #: Seconds of every robot's gait the live scores look at.
 SCORE_WINDOW_S = 8.0
-
-COUPLING = checks.Number(0.0, 10.0, meaning="the height of a heard footstep's impulse, 1 = a tap's")
-DELAY_MS = checks.Number(0.0, 2000.0, meaning="ms added to the one-decision latency")
-ROBOTS = checks.Integer(2, MAX_ROBOTS, meaning="robots")
-REFRACTORY_MS = checks.Number(0.0, 2000.0, meaning="ms within which later footsteps merge into the first")
 
 
 class DuetError(UserError):
@@ -57,72 +49,6 @@ def parse_robots(text: str, n: int, option: str) -> tuple:
     if not letters or bad:
         raise DuetError(f"{option} {text!r}: name robots by letter, {', '.join(valid)} (the order of --preset)")
     return tuple(sorted({valid.index(c) for c in letters}))
-
-
-def add_parser(sub) -> None:
-    p = sub.add_parser("duet", help="two or more robots that hear each other's footsteps fall into step")
-    p.add_argument("--preset", action="append", default=None, type=checks.nonempty_name,
-                   help="a robot's preset, once per robot, named A, B, ... in this order "
-                        f"(default: {' and '.join(DEFAULT_PRESETS)}); with --robots N they repeat in turn")
-    p.add_argument("--robots", type=ROBOTS, default=None, help="how many robots (default: one per --preset, at least 2)")
-    p.add_argument("--coupling", type=COUPLING, default=0.5,
-                   help="the height of a heard footstep's impulse, 1 = a tap's (default 0.5)")
-    p.add_argument("--uncoupled", action="store_true", help="the robots do not hear each other (a person still is heard)")
-    p.add_argument("--delay-ms", type=DELAY_MS, default=0.0,
-                   help="sound travelling: added to the one-decision (100 ms) latency of hearing a footstep")
-    p.add_argument("--topology", choices=("all", "ring"), default="all",
-                   help="all: every robot hears every other; ring: each hears its two neighbours")
-    p.add_argument("--feet", choices=("LH", "RH", "LF", "RF", "all"), default="LH",
-                   help="which touchdowns a robot hears: one foot, one impulse per gait cycle (default LH), or all four")
-    p.add_argument("--refractory-ms", type=REFRACTORY_MS, default=200.0,
-                   help="a robot hears at most one footstep per this many ms (default 200): in a group, the others' "
-                        "steps out of step with each other do not pile up into a faster beat")
-    p.add_argument("--couple-at", type=checks.TIME_S, default=0.0, metavar="S",
-                   help="the robots hear each other only from this time on (s): first out of step, then together")
-    p.add_argument("--video", default=None, metavar="FILE",
-                   help="film the run instead (headless, an .mp4 with the footsteps' sound; needs MUJOCO_GL=egl "
-                        "or osmesa on a machine without a display)")
-    p.add_argument("--video-size", type=_size, default=(960, 544), metavar="WxH",
-                   help="the film's frame size in pixels (default 960x544)")
-    p.add_argument("--deaf", default=None, metavar="ROBOTS",
-                   help="robots that hear no other robot (letters, e.g. A): a leader the others follow")
-    p.add_argument("--adaptive", default="auto", metavar="WHICH",
-                   help="robots whose CPG retunes its tempo to what it hears (corob.model.adaptive): auto (default: each "
-                        "robot that hears a slower one), none, all, or letters")
-    p.add_argument("--input", default="none",
-                   help="a person joins: none (default), or any input of corob play (keyboard, mic[:DEVICE], midi[:PORT], "
-                        "FILE, metronome[:BPM[:PATTERN]])")
-    p.add_argument("--headless", action="store_true", help="no window, no sound: write the .rrd (auto without a display)")
-    p.add_argument("--realtime", action="store_true", help="with --headless: pace to the wall clock")
-    p.add_argument("--duration", type=checks.DURATION_S, default=None, help="seconds (default: 40 headless, endless in a window)")
-    p.add_argument("--rrd", default=None, help=f"record to this .rrd file (headless default: {DEFAULT_RRD}; with --json none)")
-    p.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
-    p.add_argument("--json", action="store_true",
-                   help="print the measures as one JSON object on the last line (runs the robots uncoupled too)")
-    p.add_argument("--sound", default=None, metavar="WHAT", help="both | beats | steps | off (default: both when an output exists)")
-    p.add_argument("--wav", default=None, metavar="FILE", help="write the footsteps (each robot its own voice) and beats to a .wav")
-    p.add_argument("--show-ui", action="store_true", help="open the window with MuJoCo's own panels")
-    p.add_argument("--i-dc", type=checks.I_DC, default=0.5)
-    p.add_argument("--theta-c", type=checks.THETA_C, default=0.0)
-    p.add_argument("--seed", type=checks.SEED, default=111, help="robot i is seeded seed + 7 i (different starting phases)")
-    p.set_defaults(func=run)
-
-
-def _size(text: str) -> tuple[int, int]:
-    """``WxH`` pixels, each 16-4096 (``--video-size``)."""
-    import argparse
-
-    w, sep, h = str(text).lower().partition("x")
-    try:
-        size = (checks.PIXELS.check(int(w), "width"), checks.PIXELS.check(int(h), "height"))
-    except (ValueError, UserError):
-        size = None
-    if not sep or size is None:
-        raise argparse.ArgumentTypeError(f"must be WxH pixels, each 16-4096 (e.g. 960x544), got {text!r}")
-    return size
-
-
-_size.__name__ = "size"
 
 
 def _seeds(seed: int, n: int) -> list[int]:

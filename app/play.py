@@ -19,6 +19,7 @@ from corob import checks
 from corob.errors import UserError
 
 from .onsets import EVENT_CHOICES, INPUT_CHOICES
+from .options import INPUT_HELP, add_run_options
 
 __all__ = ["add_parser", "run", "list_inputs", "make_source", "inner_source", "check_wav", "check_window_and_sound"]
 
@@ -37,33 +38,17 @@ def add_parser(sub) -> None:
     p.add_argument("--genome", help="a CPG genome instead of a preset (32 alleles)")
     p.add_argument("--filter", help="its filter genome (62 alleles)")
     p.add_argument("--body", default=None, help="normal or short (default: the preset's)")
-    p.add_argument("--input", default="metronome",
-                   help="keyboard | mic[:DEVICE] | FILE (audio) | FILE.mid | midi[:PORT] | metronome[:BPM[:PATTERN]] "
-                        "(default: metronome); keyboard, mic and midi need real time: a window, or --headless --realtime")
+    p.add_argument("--input", default="metronome", help=f"{INPUT_HELP} (default: metronome)")
     p.add_argument("--events", default=None, choices=EVENT_CHOICES,
                    help="what an audio input (FILE, mic) or a MIDI file hands the robot: its beats or its onsets "
                         "(default: beats for audio, the notes' onsets for a MIDI file)")
     p.add_argument("--list-inputs", action="store_true", help="list the audio and MIDI input devices and exit")
-    p.add_argument("--headless", action="store_true", help="no window, no sound: write the .rrd (auto without a display)")
-    p.add_argument("--sound", default=None, metavar="WHAT",
-                   help="both | beats | steps | off: the metronome's beats and the robot's footsteps (one pitch per "
-                        "leg) through the speaker, as the window shows them (default: both when an output exists)")
-    p.add_argument("--wav", default=None, metavar="FILE",
-                   help="write the session's sound (beat clicks and footsteps, sample-accurate to the simulated "
-                        "time) to this .wav file, also headless")
-    p.add_argument("--show-ui", action="store_true", help="open the window with MuJoCo's own panels (Tab toggles them)")
-    p.add_argument("--realtime", action="store_true", help="with --headless: pace to the wall clock")
-    p.add_argument("--duration", type=checks.DURATION_S, default=None, help="seconds (default: 20 headless, endless in a window)")
-    p.add_argument("--rrd", default=None, help=f"record to this .rrd file (headless default: {DEFAULT_RRD})")
-    p.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
-    p.add_argument("--json", action="store_true",
-                   help="print the run's scores as one JSON object on the last line of stdout, with locked_since_s: "
-                        "the simulated time from which the robot has been locked to the beats without a break (or null)")
+    add_run_options(p, duration_s=20, rrd=DEFAULT_RRD, seed_help="the CPG's and the filter's noise seed",
+                    json_help="print the run's scores as one JSON object on the last line of stdout, with "
+                              "locked_since_s: the simulated time from which the robot has been locked to the "
+                              "beats without a break (or null)")
     p.add_argument("--stim-window", type=checks.window_arg, default=None, metavar="ON:OFF",
                    help="stimulus only between these times in s (e.g. 8:16, as the paper's Fig 6)")
-    p.add_argument("--i-dc", type=checks.I_DC, default=0.5)
-    p.add_argument("--theta-c", type=checks.THETA_C, default=0.0)
-    p.add_argument("--seed", type=checks.SEED, default=111)
     p.set_defaults(func=run)
 
 

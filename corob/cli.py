@@ -817,7 +817,7 @@ def dispatch(args, extra_errors=()) -> int:
     said = set()  # a skipped preset is found by every lookup: say it once
 
     def one_line(message, category, filename, lineno, file=None, line=None):
-        from corob.presets import PresetWarning
+        from corob.errors import PresetWarning
 
         if issubclass(category, PresetWarning):
             if str(message) not in said:
@@ -828,7 +828,7 @@ def dispatch(args, extra_errors=()) -> int:
 
     try:
         with warnings.catch_warnings():
-            from corob.presets import PresetWarning
+            from corob.errors import PresetWarning
 
             # Every run of a command says its warnings (deduplicated above), even in one process.
             warnings.simplefilter("always", PresetWarning)

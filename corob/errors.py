@@ -14,7 +14,7 @@ needs (an optional package, an audio device, a GL backend); it is also a ``Runti
 
 from __future__ import annotations
 
-__all__ = ["UserError", "SetupError", "EXIT_USER_ERROR", "EXIT_BUG"]
+__all__ = ["UserError", "SetupError", "PresetWarning", "EXIT_USER_ERROR", "EXIT_BUG"]
 
 #: Exit status of a command refused for its input (argparse uses the same).
 EXIT_USER_ERROR = 2
@@ -28,3 +28,8 @@ class UserError(ValueError):
 
 class SetupError(UserError, RuntimeError):
     """The machine lacks what a command needs (an optional package, a device, a GL backend); says how to get it."""
+
+
+class PresetWarning(UserWarning):
+    """A preset folder or file that is skipped (the others still work); the CLI shows it as one line.
+    Here, not in :mod:`corob.presets`, so the command line can say it without importing the measures."""

@@ -24,7 +24,7 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from corob.errors import UserError
+from corob.errors import PresetWarning, UserError
 from corob.measures import analysis
 from corob.measures.analysis import MIN_SWING_RATIO, UPRIGHT_H
 from corob.model.genome import CPGGenome, FilterGenome, GenomeError, read_genome_file
@@ -42,10 +42,6 @@ FALLBACK_DEFAULT = "S3-4"
 
 class PresetError(UserError):
     """An unknown preset name or a broken preset file."""
-
-
-class PresetWarning(UserWarning):
-    """A preset folder or file that is skipped (the others still work); the CLI shows it as one line."""
 
 
 @dataclass(frozen=True)

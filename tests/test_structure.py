@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import ast
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -389,3 +391,15 @@ def test_the_packaging_is_a_simple_layout_with_every_data_folder_declared():
                 assert dotted in packages, f"{dotted} holds files but is not listed in [tool.setuptools] packages"
     for pkg, globs in cfg["package-data"].items():
         assert pkg in packages and all("/" not in g for g in globs), (pkg, globs)
+
+
+def test_the_command_line_parsers_import_no_runtime_module():
+    # `corob --help` and `corob model` stay quick (issue 21: 1.1 s when duet's parser sat beside its
+    # session and pulled in scipy.signal); the runtime comes with the command that runs.
+    code = ("import sys; from corob_app.cli import build_parser; build_parser().parse_args(['model']); "
+            "heavy = ('scipy', 'mujoco', 'numba', 'rerun', 'sounddevice', 'deap', 'aubio', 'corob.measures', "
+            "'corob.sim', 'corob.presets'); "
+            "print(sorted({m.split('.')[0] if not m.startswith('corob') else m for m in sys.modules "
+            "if m.startswith(heavy)}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", out
