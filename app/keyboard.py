@@ -37,8 +37,8 @@ class TapSource:
 
     Taps before ``start()`` have no place on the session clock and are dropped; taps closer
     than ``min_interval_s`` to the previous one are key auto-repeat or a double strike and
-    are dropped too.  ``offline(d)`` returns the taps received so far (a replay), since taps
-    cannot be known ahead.
+    are dropped too.  ``offline(d)`` returns the taps received so far in this session (a replay,
+    also after ``stop()``), since taps cannot be known ahead.
     """
 
     period_hint_s = None
@@ -68,8 +68,12 @@ class TapSource:
         self._queue.append(t - t0)
 
     def start(self, t0: float) -> None:
-        self._t0 = float(t0)
-        self._last = -float("inf")
+        """Begin a session at ``t0``: the taps of an earlier session are on another clock and are forgotten."""
+        with self._lock:
+            self._t0 = float(t0)
+            self._last = -float("inf")
+            self._queue.clear()
+            self._all = []
 
     def poll(self) -> list[float]:
         with self._lock:

@@ -673,7 +673,7 @@ def test_audible_file_onsets_match_what_is_heard(mic, wav_track):
 
 # -- taps and terminal keys --------------------------------------------------------------------
 
-def test_tap_source_puts_taps_on_the_session_clock():
+def test_tap_source_puts_taps_on_the_session_clock_and_a_new_session_starts_empty():
     src = TapSource()
     src.tap(5.0)  # before start: no session clock yet
     t0 = 1000.0
@@ -687,7 +687,10 @@ def test_tap_source_puts_taps_on_the_session_clock():
     src.tap()
     (t,) = src.poll()
     assert 0 <= t <= time.perf_counter() - before
-    np.testing.assert_allclose(src.offline(1.5), [t, 0.5, 1.25])
+    # A new session's replay holds its own taps only: the first session's were on another clock.
+    np.testing.assert_allclose(src.offline(1.5), [t])
+    src.stop()
+    np.testing.assert_allclose(src.offline(1.5), [t])  # and the replay outlives the session
 
 
 def test_terminal_taps_read_keys_from_a_pty_and_restore_it():
