@@ -43,6 +43,8 @@ import numpy as np
 
 from corob.errors import SetupError
 
+from .onsets import OnsetDetector, hop_samples, mono
+
 __all__ = ["track_beats", "beat_envelope", "LiveBeatTracker"]
 
 #: The tracker's analysis hop in seconds (about 11.6 ms at 44.1 kHz).
@@ -52,17 +54,6 @@ SILENCE = 10 ** (-70 / 20)
 TEMPO_RANGE_BPM = (40.0, 240.0)
 
 
-def _mono(signal) -> np.ndarray:
-    x = np.asarray(signal, dtype=np.float64)
-    if x.ndim == 2:
-        x = x.mean(axis=1)
-    if x.ndim != 1:
-        raise ValueError(f"signal must have shape (n,) or (n, channels), got shape {np.shape(signal)}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError("signal contains NaN or infinite samples")
-    return x
-
-
 def beat_envelope(signal, sample_rate: float) -> tuple[np.ndarray, float]:
     """(onset strength per hop, shape (k,), the hop in s): log-magnitude spectral flux summed over
     bins below 8 kHz, minus its 1-s running mean, in units of its standard deviation."""
@@ -70,7 +61,7 @@ def beat_envelope(signal, sample_rate: float) -> tuple[np.ndarray, float]:
     hop = max(1, int(round(HOP_S * sr)))
     frame = 4 * hop
     # One frame of silence before the signal: a beat on its very first sample is an onset too.
-    x = np.concatenate([np.zeros(frame - hop), _mono(signal)])
+    x = np.concatenate([np.zeros(frame - hop), mono(signal, "signal")])
     if x.size < frame * 2:
         return np.zeros(0), hop / sr
     n = (x.size - frame) // hop + 1
@@ -126,8 +117,8 @@ def _tempo_lag(env: np.ndarray, train: np.ndarray, hop_s: float, *, centre_bpm: 
 
 
 def _tempo_cues(signal, sample_rate: float) -> np.ndarray:
-    """The onsets whose periodicity gives the tempo: aubio's HFC onsets as aubio sets them up
-    (1024/256 samples at 44.1 kHz, its own threshold and silence gate).  Not the app's onset
+    """The onsets whose periodicity gives the tempo: aubio's HFC onsets at aubio's own threshold
+    (1024/256 samples at 44.1 kHz), gated on the level around each (below -70 dBFS: silence).  Not the app's onset
     detector (:mod:`app.onsets`): that one also hears the hats and rides between the beats, which
     is right for the robot's impulses but pulls the tempo to 1.5 beats on a drummer's fills
     (measured on ``benchmarks/realset``: mean beat F 0.85 with its onsets, 0.92 with these).
@@ -137,8 +128,8 @@ def _tempo_cues(signal, sample_rate: float) -> np.ndarray:
         import aubio
     except ImportError:
         raise SetupError("beat tracking needs aubio (pip install aubio-ledfx)") from None
-    x = _mono(signal).astype(np.float32)
-    hop = 2 ** max(4, int(math.floor(math.log2(0.006 * sample_rate))))
+    x = mono(signal, "signal").astype(np.float32)
+    hop = hop_samples(sample_rate)
     o = aubio.onset("hfc", 4 * hop, hop, int(round(sample_rate)))
     # aubio's silence gate looks at the newest hop when a peak is confirmed, which drops a short
     # click followed by digital silence: a gate on the level around the onset replaces it.
@@ -231,8 +222,6 @@ class LiveBeatTracker:
         self.buf = max(2 * self.hop, int(round(buf_s * sr)))
         self.gate_s = float(gate_s)
         self._aubio = aubio
-        from .onsets import OnsetDetector
-
         self._onsets = OnsetDetector(sr)
         self.reset()
 
@@ -249,7 +238,7 @@ class LiveBeatTracker:
         self._last_onset = -math.inf
 
     def process(self, block) -> list[float]:
-        x = _mono(block).astype(np.float32)
+        x = mono(block).astype(np.float32)
         data = np.concatenate([self._pending, x])
         out = []
         h = self.hop

@@ -25,9 +25,9 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from corob.errors import SetupError, UserError
+from corob.errors import UserError
 
-__all__ = ["OnsetSource", "OnsetDetector", "detect_onsets", "INPUT_CHOICES", "EVENT_CHOICES"]
+__all__ = ["OnsetSource", "OnsetDetector", "detect_onsets", "mono", "hop_samples", "INPUT_CHOICES", "EVENT_CHOICES"]
 
 #: The ``--input`` forms, for error messages that point at the alternatives.
 INPUT_CHOICES = ("keyboard, mic[:DEVICE], FILE (.wav/.flac/.ogg), FILE.mid, midi[:PORT], "
@@ -70,6 +70,25 @@ def _positive(name, value, *, integer=False, allow_zero=False):
     return int(value) if integer else float(value)
 
 
+def mono(samples, what: str = "block") -> np.ndarray:
+    """Samples of shape (n,) or (n, channels) as one float64 channel (channels averaged); a
+    :class:`UserError` naming ``what`` for any other shape, or for NaN or infinite samples."""
+    x = np.asarray(samples, dtype=np.float64)
+    if x.ndim == 2:
+        x = x.mean(axis=1)
+    if x.ndim != 1:
+        raise UserError(f"{what} must have shape (n,) or (n, channels), got shape {np.shape(samples)}")
+    if not np.all(np.isfinite(x)):
+        raise UserError(f"{what} contains NaN or infinite samples")
+    return x
+
+
+def hop_samples(sample_rate: float, hop_s: float = 0.006) -> int:
+    """The analysis hop of the onset functions: the power of two of samples nearest below
+    ``hop_s`` (256 at 44.1 and 48 kHz), at least 16."""
+    return 2 ** max(4, int(math.floor(math.log2(hop_s * sample_rate))))
+
+
 def _mel_bank(sample_rate: float, n_fft: int, n_mels: int, fmin: float, fmax: float) -> np.ndarray:
     """Triangular mel filters, shape (n_mels, n_fft // 2 + 1), each scaled to a mean gain of 1 over
     its bins, so a band's level does not depend on its width."""
@@ -108,16 +127,15 @@ class OnsetDetector:
       mean over the last 100 ms and the next 2 frames by ``delta`` dB, and comes
       ``min_interval_s`` after the previous onset.
 
-    An onset is reported 10 ms before the end of its peak frame (where the Hann window's weight
+    An onset is reported 7 ms before the end of its peak frame (where the Hann window's weight
     puts an attack's flux peak) and declared when the 2 frames after it are in: at most
-    :attr:`latency_s` (22 ms at 44.1 kHz) after its time.  What came before the stream is taken
+    :attr:`latency_s` (18.6 ms at 44.1 kHz) after its time.  What came before the stream is taken
     as silence, so a file that begins with a drum hit has an onset at 0 s, one that begins with a
     held tone exactly one.  Blocks of any size are cut into hops and every frame is computed on
     its own, so a file fed at once (:func:`detect_onsets`) and the same samples fed live give
     identical onsets.  :meth:`process` returns onset times in seconds from the first sample fed.
     """
 
-    HOP_S = 0.006  # the hop: the power of two of samples nearest below this
     N_MELS, FMIN_HZ, FMAX_HZ = 64, 30.0, 16000.0
     MAX_FRAMES = 6  # the maximum filter's memory (frames before)
     AFTER = 2  # frames of look-ahead of the peak picker
@@ -135,7 +153,7 @@ class OnsetDetector:
         self.floor_db = float(floor_db)
         self.min_interval_s = _positive("min_interval_s", min_interval_s, allow_zero=True)
         sr = self.sample_rate
-        self.hop = 2 ** max(4, int(math.floor(math.log2(self.HOP_S * sr))))
+        self.hop = hop_samples(sr)
         self.frame = 4 * self.hop
         hop_s = self.hop / sr
         self._pre_max = max(1, round(self.PRE_MAX_S / hop_s))
@@ -150,7 +168,7 @@ class OnsetDetector:
     @property
     def latency_s(self) -> float:
         """The longest an onset can wait before it is declared: the peak picker's look-ahead
-        (2 hops) and the 10 ms from the onset's time to its peak frame's end; the caller's block
+        (2 hops) and the 7 ms from the onset's time to its peak frame's end; the caller's block
         buffering comes on top."""
         return self.AFTER * self.hop / self.sample_rate + self.OFFSET_S
 
@@ -191,13 +209,7 @@ class OnsetDetector:
     def process(self, block) -> list[float]:
         """Feed samples, shape (n,) or (n, channels) (channels are averaged); return the onsets
         (s from the first sample fed) that can be declared with the samples so far."""
-        x = np.asarray(block, dtype=np.float64)
-        if x.ndim == 2:
-            x = x.mean(axis=1)
-        if x.ndim != 1:
-            raise UserError(f"block must have shape (n,) or (n, channels), got shape {np.shape(block)}")
-        if not np.all(np.isfinite(x)):
-            raise UserError("block contains NaN or infinite samples")
+        x = mono(block)
         # float32 first: the microphone's samples are float32, a file's the same samples as float64.
         data = np.concatenate([self._pending, x.astype(np.float32).astype(np.float64)])
         h = self.hop

@@ -28,6 +28,7 @@ for _p in (Path(__file__).resolve().parent, Path(__file__).resolve().parents[1])
         sys.path.insert(0, str(_p))
 
 import musicset  # noqa: E402
+from streaming import hop_by_hop  # noqa: E402
 
 from app.beats import LiveBeatTracker  # noqa: E402
 
@@ -67,13 +68,7 @@ def tempo_step(bpm_a, bpm_b, beats_a=16, beats_b=24, lead=0.3):
 
 def live(x):
     """(beats, waits) of the live tracker fed hop by hop."""
-    lt = LiveBeatTracker(SR)
-    out, waits = [], []
-    for i in range(0, x.size, lt.hop):
-        for b in lt.process(x[i:i + lt.hop]):
-            out.append(b)
-            waits.append((i + lt.hop) / SR - b)
-    return np.asarray(out), np.asarray(waits)
+    return hop_by_hop(LiveBeatTracker(SR), x, SR)
 
 
 def beat_f(ref, est):

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from app.onsets import mono
 from corob.errors import SetupError, UserError
 
 
@@ -89,13 +90,7 @@ class OnsetDetector:
     def process(self, block) -> list[float]:
         """Feed samples, shape (n,) or (n, channels) (channels are averaged); return the onsets
         (s from the first sample fed) that can be declared with the samples so far."""
-        x = np.asarray(block, dtype=np.float64)
-        if x.ndim == 2:
-            x = x.mean(axis=1)
-        if x.ndim != 1:
-            raise UserError(f"block must have shape (n,) or (n, channels), got shape {np.shape(block)}")
-        if not np.all(np.isfinite(x)):
-            raise UserError("block contains NaN or infinite samples")
+        x = mono(block)  # the app's input check: the detector, not the check, is what stays frozen
         data = np.concatenate([self._pending, x.astype(np.float32)])
         h, sr = self.hop, self.sample_rate
         m = data.size // h

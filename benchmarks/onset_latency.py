@@ -17,6 +17,8 @@ import time
 
 import numpy as np
 
+from streaming import hop_by_hop
+
 from app.onsets import OnsetDetector, detect_onsets
 
 
@@ -51,13 +53,10 @@ def main():
         for kind in ("click", "burst"):
             x, truth = click_track(sr, args.seconds, kind, args.snr_db, seed=sr)
             det.reset()
-            declared = []
             t_start = time.perf_counter()
-            for i in range(0, x.size, det.hop):
-                for t in det.process(x[i:i + det.hop]):
-                    declared.append((t, (i + det.hop) / sr))
-            declared = [(t, w) for t, w in declared if t > 0.05]  # the noise floor's own start at 0 s
+            events, waits = hop_by_hop(det, x, sr)
             live_us = (time.perf_counter() - t_start) / (x.size / det.hop) * 1e6
+            declared = [(t, t + w) for t, w in zip(events, waits) if t > 0.05]  # the noise floor's own start at 0 s
             t_start = time.perf_counter()
             offline = detect_onsets(x, sr)
             offline_us = (time.perf_counter() - t_start) / (x.size / det.hop) * 1e6

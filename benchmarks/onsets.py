@@ -44,16 +44,10 @@ import musicset  # noqa: E402
 import realset  # noqa: E402
 from onset_hfc_v1 import detect_onsets_hfc  # noqa: E402
 from spectral_flux_v0 import detect_onsets_v0  # noqa: E402
+from streaming import hop_by_hop  # noqa: E402
 
 from app.beats import LiveBeatTracker, track_beats  # noqa: E402
 from app.onsets import OnsetDetector, detect_onsets  # noqa: E402
-
-
-def _read(path):
-    import soundfile
-
-    x, sr = soundfile.read(str(path), dtype="float64", always_2d=True)
-    return x.mean(axis=1), float(sr)
 
 
 def _aubio_raw(method):
@@ -95,12 +89,8 @@ def _corob_previous(x, sr):
 def corob_latency(x, sr):
     """(onsets, longest wait in ms from an onset's reported time to its declaration) fed hop by hop."""
     det = OnsetDetector(sr)
-    waits, out = [], []
-    for i in range(0, x.size, det.hop):
-        for t in det.process(x[i:i + det.hop]):
-            out.append(t)
-            waits.append((i + det.hop) / sr - t)
-    return np.asarray(out), 1e3 * max(waits, default=0.0), 1e3 * det.latency_s
+    out, waits = hop_by_hop(det, x, sr)
+    return out, 1e3 * waits.max(initial=0.0), 1e3 * det.latency_s
 
 
 def onset_scores(ref, est):
@@ -271,7 +261,7 @@ def main():
     print("|---|---|" + "---|" * (len(detectors) + 1))
     worst = {}
     for p in pieces:
-        x, sr = _read(Path(args.cache) / p.wav)
+        x, sr = realset.read_audio(Path(args.cache) / p.wav)
         cells = []
         for name, f in detectors.items():
             est = np.asarray(f(x, sr))
@@ -306,16 +296,10 @@ def main():
     for p in pieces:
         if not p.beats_s and p.name not in ("silence", "noise"):
             continue
-        x, sr = _read(Path(args.cache) / p.wav)
+        x, sr = realset.read_audio(Path(args.cache) / p.wav)
         t = time.perf_counter()
         fb = track_beats(x, sr)
-        lt = LiveBeatTracker(sr)
-        live, waits = [], []
-        for i in range(0, x.size, lt.hop):
-            for b in lt.process(x[i:i + lt.hop]):
-                live.append(b)
-                waits.append((i + lt.hop) / sr - b)
-        live = np.asarray(live)
+        live, waits = hop_by_hop(LiveBeatTracker(sr), x, sr)
         if not p.beats_s:
             cells = [f"{fb.size} beats", f"{live.size} beats", "-"]
             if not args.no_librosa:

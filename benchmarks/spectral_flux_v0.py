@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from app.onsets import mono
+
 
 def _positive(name, value, *, integer=False, allow_zero=False):
     types = (int, np.integer) if integer else (int, float, np.integer, np.floating)
@@ -94,13 +96,7 @@ class SpectralFluxDetector:
     def process(self, block) -> list[float]:
         """Feed samples, shape (n,) or (n, channels) (channels are averaged); return the onsets
         (s from the first sample fed) that can be declared with the samples so far."""
-        x = np.asarray(block, dtype=np.float64)
-        if x.ndim == 2:
-            x = x.mean(axis=1)
-        if x.ndim != 1:
-            raise ValueError(f"block must have shape (n,) or (n, channels), got shape {np.shape(block)}")
-        if not np.all(np.isfinite(x)):
-            raise ValueError("block contains NaN or infinite samples")
+        x = mono(block)  # the app's input check: the detector, not the check, is what stays frozen
         out: list[float] = []
         # Bounded chunks keep the frame matrix small when a whole file is fed at once.
         chunk = 256 * self.hop

@@ -75,12 +75,17 @@ def load(which: str = "all") -> list[Recording]:
             for n, s in names]
 
 
-def read(rec: Recording) -> tuple[np.ndarray, float]:
-    """(mono samples as float64, sample rate) of a recording."""
+def read_audio(path) -> tuple[np.ndarray, float]:
+    """(mono samples as float64, sample rate) of an audio file (channels averaged)."""
     import soundfile
 
-    x, sr = soundfile.read(str(rec.path), dtype="float64", always_2d=True)
+    x, sr = soundfile.read(str(path), dtype="float64", always_2d=True)
     return x.mean(axis=1), float(sr)
+
+
+def read(rec: Recording) -> tuple[np.ndarray, float]:
+    """(mono samples as float64, sample rate) of a recording."""
+    return read_audio(rec.path)
 
 
 if __name__ == "__main__":
